@@ -1,0 +1,289 @@
+"""Typed configuration: dataclasses registered with Hydra's ConfigStore, and their validation.
+
+The YAML files under ``conf/`` are merged into these dataclasses, so an unknown key or a value of
+the wrong type stops composition with Hydra's own error naming the key. Range checks that a type
+cannot express (a negative speed, ``l_min_m > l_max_m``, an empty power list, an unknown trajectory)
+live in :func:`validate_env_config` and raise :class:`ConfigError` naming the key, the value and what
+is allowed, before anything is built.
+
+Every default is the paper's value (SPEC.md) or a documented decision ([D] in README's table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+TRAJECTORIES = ("line", "c_curve", "s_curve", "random")
+NOISE_MODELS = ("range_sum", "bistatic", "fixed_snr")
+INIT_MODES = ("ball", "distance")
+YAW_MODES = ("relative", "absolute")
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its allowed range; the message names key, value and range."""
+
+    def __init__(self, key: str, value: Any, allowed: str):
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"invalid config value {key}={value!r}: {allowed}")
+
+
+def _grid(lo: float = -15.0, hi: float = 15.0, n: int = 5) -> List[float]:
+    return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+@dataclass
+class TrajectoryConfig:
+    """Target trajectory (SPEC 3). Keys a shape does not use are ignored by it."""
+
+    name: str = "s_curve"  # line | c_curve | s_curve | random
+    speed_mps: Optional[float] = 10.0  # line: null = reach end_m at the last slot
+    start_m: List[float] = field(default_factory=lambda: [500.0, 500.0, 100.0])
+    end_m: List[float] = field(default_factory=lambda: [789.0, 500.0, 116.0])  # line only
+    sweep_deg: float = 180.0  # c_curve / s_curve: total heading change (per arc for s_curve: half each)
+    heading_deg: float = 0.0  # initial heading of the curves
+    climb_mps: float = 0.0
+    max_turn_deg: float = 15.0  # random: yaw change per slot
+    max_pitch_deg: float = 15.0  # random: pitch per slot
+    min_altitude_m: float = 10.0  # random: floor of the target's altitude
+    start_jitter_m: float = 0.0  # uniform per-episode offset of the start in a cube of this half-size
+    phase_jitter_deg: float = 0.0  # uniform per-episode offset of the initial heading
+
+
+@dataclass
+class KinematicsConfig:
+    """Controlled UAVs' motion (SPEC 2, eq. 1)."""
+
+    speed_mps: float = 10.0
+    dt_s: float = 1.0
+    yaw_mode: str = "relative"  # [D] relative = heading change per slot; absolute = paper literal
+    yaw_grid_deg: List[float] = field(default_factory=_grid)  # [D] 5 values, step 7.5 deg
+    pitch_grid_deg: List[float] = field(default_factory=_grid)  # [D] 5 values, step 7.5 deg
+    z_min_m: float = 10.0  # [D] altitude floor
+
+
+@dataclass
+class InitConfig:
+    """Episode start (SPEC 4)."""
+
+    mode: str = "ball"  # ball (Fig. 4 default) | distance (Fig. 6)
+    radius_m: float = 1000.0
+    distance_m: float = 500.0
+    min_planarity: float = 0.05  # [D] reject starts whose 5 UAVs have sqrt(l_min/l_max) of scatter below this
+    max_tries: int = 200
+
+
+@dataclass
+class NoiseConfig:
+    """Ranging noise (SPEC 5)."""
+
+    model: str = "range_sum"  # [D] range_sum | bistatic | fixed_snr
+    k_ref: float = 1.547e-5  # [D] back-solved from Lemma 2 (1.18 m)
+    p_ref_w: float = 1.0
+    processing_gain: float = 1000.0  # [D] 1 ms coherent integration at 1 MHz
+    fixed_snr_db: float = 0.0
+    calib_distance_m: float = 100.0  # bistatic model equals range_sum at d0 = dm = this
+
+
+@dataclass
+class SensingConfig:
+    """Active UAV's transmission (SPEC 2, 5; eqs. 4-6)."""
+
+    power_levels_w: List[float] = field(default_factory=lambda: [0.125, 0.25, 0.5, 1.0])  # [D]
+    noise_dbm: float = -95.0
+    bandwidth_hz: float = 1.0e6
+    payload_bits: float = 1000.0  # [D] D_A
+    e_max_j: float = 1.0e5
+
+
+@dataclass
+class LinkConfig:
+    """Passive-to-BS link (SPEC 7, eqs. 7-12); the environment's own constants are in ``channel``."""
+
+    tx_power_w: float = 5.0
+    payload_bits: float = 5.0
+    deadline_s: float = 1.0
+    carrier_hz: float = 2.0e9  # [D]
+
+
+@dataclass
+class EnergyConfig:
+    """Flight energy (SPEC 8)."""
+
+    include_blade_profile: bool = False
+    flight_cap_j: Optional[float] = None  # Fig. 11: 500
+
+
+@dataclass
+class ConstraintConfig:
+    """Distance constraints (6e-6f)."""
+
+    l_min_m: float = 100.0
+    l_max_m: float = 10000.0
+
+
+@dataclass
+class RewardConfig:
+    """Reward (SPEC 9)."""
+
+    violation_penalty: float = 100.0  # [D] per violated distance constraint per slot
+    error_clip_m: float = 1000.0  # [D]
+    energy_weight: float = 0.0  # reward units per joule of transmit energy
+    terminate_on_violation: bool = False  # [D]
+
+
+@dataclass
+class ObsConfig:
+    """Observations (SPEC 10)."""
+
+    include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
+    include_time: bool = False  # extension: slot / V
+    position_scale: float = 1.0e-3  # 1/m
+    range_scale: float = 1.0e-3  # 1/m
+
+
+@dataclass
+class LocalizationConfig:
+    """TSWLS at the BS (SPEC 6)."""
+
+    refine_steps: int = 0
+    stage2: bool = True
+
+
+@dataclass
+class EnvConfig:
+    """Everything the environment needs apart from the channel environment."""
+
+    n_passive: int = 4
+    episode_slots: int = 30  # V
+    bs_position_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # [D]
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    energy: EnergyConfig = field(default_factory=EnergyConfig)
+    constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+
+
+@dataclass
+class ChannelConfig:
+    """Air-to-ground channel environment (SPEC 7, Fig. 10). Default [D]: paper X, Y + urban excess."""
+
+    name: str = "paper"
+    los_x: float = 11.9
+    los_y: float = 0.13
+    eta_los_db: float = 1.0
+    eta_nlos_db: float = 20.0
+    mu_los: float = 2.0
+    mu_nlos: float = 2.4
+    shadow_var_los_db2: float = 8.41
+    shadow_var_nlos_db2: float = 33.78
+
+
+@dataclass
+class RootConfig:
+    """The composed root of ``conf/config.yaml``. Later groups (algo, preset) extend it."""
+
+    seed: int = 0
+    device: str = "cpu"
+    num_envs: int = 256
+    env: EnvConfig = field(default_factory=EnvConfig)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
+
+
+def register_configs() -> None:
+    """Register the schema so ``conf/config.yaml`` (``defaults: [base_config, ...]``) is validated."""
+    cs = ConfigStore.instance()
+    cs.store(name="base_config", node=RootConfig)
+
+
+register_configs()
+
+
+def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise ConfigError(key, value, allowed)
+
+
+def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "env") -> None:
+    """Range checks of SPEC's constraints; raises :class:`ConfigError` on the first bad value."""
+    p = prefix
+    _check(env.n_passive >= 4, f"{p}.n_passive", env.n_passive, "must be >= 4 (3D TSWLS needs 4 receivers)")
+    _check(env.episode_slots >= 1, f"{p}.episode_slots", env.episode_slots, "must be >= 1")
+    _check(len(env.bs_position_m) == 3, f"{p}.bs_position_m", env.bs_position_m, "must be [x, y, z] in m")
+    t = env.trajectory
+    _check(t.name in TRAJECTORIES, f"{p}.trajectory.name", t.name, f"must be one of {list(TRAJECTORIES)}")
+    _check(t.speed_mps is None or t.speed_mps > 0, f"{p}.trajectory.speed_mps", t.speed_mps, "must be > 0 (or null for line)")
+    _check(t.speed_mps is not None or t.name == "line", f"{p}.trajectory.speed_mps", t.speed_mps,
+           "null is allowed only for the line trajectory")
+    _check(len(t.start_m) == 3, f"{p}.trajectory.start_m", t.start_m, "must be [x, y, z] in m")
+    _check(len(t.end_m) == 3, f"{p}.trajectory.end_m", t.end_m, "must be [x, y, z] in m")
+    _check(t.start_jitter_m >= 0, f"{p}.trajectory.start_jitter_m", t.start_jitter_m, "must be >= 0")
+    k = env.kinematics
+    _check(k.speed_mps > 0, f"{p}.kinematics.speed_mps", k.speed_mps, "must be > 0 m/s")
+    _check(k.dt_s > 0, f"{p}.kinematics.dt_s", k.dt_s, "must be > 0 s")
+    _check(k.yaw_mode in YAW_MODES, f"{p}.kinematics.yaw_mode", k.yaw_mode, f"must be one of {list(YAW_MODES)}")
+    for key, grid in (("yaw_grid_deg", k.yaw_grid_deg), ("pitch_grid_deg", k.pitch_grid_deg)):
+        _check(len(grid) >= 1, f"{p}.kinematics.{key}", list(grid), "must hold at least one angle")
+        _check(all(-90.0 < a < 90.0 for a in grid) or key == "yaw_grid_deg", f"{p}.kinematics.{key}",
+               list(grid), "pitch angles must lie in (-90, 90) deg")
+    _check(k.z_min_m >= 0, f"{p}.kinematics.z_min_m", k.z_min_m, "must be >= 0 m")
+    i = env.init
+    _check(i.mode in INIT_MODES, f"{p}.init.mode", i.mode, f"must be one of {list(INIT_MODES)}")
+    _check(i.radius_m > env.constraints.l_min_m, f"{p}.init.radius_m", i.radius_m,
+           f"must exceed env.constraints.l_min_m={env.constraints.l_min_m}")
+    _check(i.distance_m > 0, f"{p}.init.distance_m", i.distance_m, "must be > 0 m")
+    _check(0 <= i.min_planarity < 1, f"{p}.init.min_planarity", i.min_planarity, "must lie in [0, 1)")
+    _check(i.max_tries >= 1, f"{p}.init.max_tries", i.max_tries, "must be >= 1")
+    n = env.noise
+    _check(n.model in NOISE_MODELS, f"{p}.noise.model", n.model, f"must be one of {list(NOISE_MODELS)}")
+    for key in ("k_ref", "p_ref_w", "processing_gain", "calib_distance_m"):
+        _check(getattr(n, key) > 0, f"{p}.noise.{key}", getattr(n, key), "must be > 0")
+    s = env.sensing
+    _check(len(s.power_levels_w) >= 1, f"{p}.sensing.power_levels_w", list(s.power_levels_w),
+           "must hold at least one power level")
+    _check(all(w > 0 for w in s.power_levels_w), f"{p}.sensing.power_levels_w", list(s.power_levels_w),
+           "every power level must be > 0 W")
+    for key in ("bandwidth_hz", "payload_bits", "e_max_j"):
+        _check(getattr(s, key) > 0, f"{p}.sensing.{key}", getattr(s, key), "must be > 0")
+    for key in ("tx_power_w", "payload_bits", "deadline_s", "carrier_hz"):
+        _check(getattr(env.link, key) > 0, f"{p}.link.{key}", getattr(env.link, key), "must be > 0")
+    cap = env.energy.flight_cap_j
+    _check(cap is None or cap > 0, f"{p}.energy.flight_cap_j", cap, "must be > 0 J or null")
+    c = env.constraints
+    _check(c.l_min_m >= 0, f"{p}.constraints.l_min_m", c.l_min_m, "must be >= 0 m")
+    _check(c.l_max_m > c.l_min_m, f"{p}.constraints.l_min_m", c.l_min_m,
+           f"must be < env.constraints.l_max_m={c.l_max_m}")
+    r = env.reward
+    _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
+    _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
+    _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
+    o = env.obs
+    _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
+    _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
+    _check(env.localization.refine_steps >= 0, f"{p}.localization.refine_steps",
+           env.localization.refine_steps, "must be >= 0")
+    ch = channel
+    _check(ch.los_x > 0 and ch.los_y > 0, "channel.los_x/los_y", (ch.los_x, ch.los_y), "must both be > 0")
+    _check(ch.shadow_var_los_db2 >= 0 and ch.shadow_var_nlos_db2 >= 0, "channel.shadow_var_*_db2",
+           (ch.shadow_var_los_db2, ch.shadow_var_nlos_db2), "variances must be >= 0 dB^2")
+
+
+def to_structured(cfg: Any, schema: type = RootConfig) -> Any:
+    """Merge ``cfg`` (DictConfig, dict or dataclass) into ``schema`` and return the dataclass object.
+
+    Unknown keys and wrong types raise OmegaConf's errors, which name the key.
+    """
+    if isinstance(cfg, schema):
+        return cfg
+    base = OmegaConf.structured(schema)
+    merged = OmegaConf.merge(base, cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg))
+    return OmegaConf.to_object(merged)

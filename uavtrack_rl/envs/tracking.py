@@ -1,0 +1,336 @@
+"""The batched TorchRL environment of the paper's section II (SPEC.md).
+
+One controlled *active* UAV (index 0: transmits, picks power, yaw, pitch) and ``n_passive`` passive
+UAVs (receive the echo, pick yaw and pitch) track a target whose path is scripted. Each slot the BS
+turns the passive UAVs' range sums into a position with TSWLS; the team reward is minus the
+positioning error minus constraint penalties. All E scenarios step together; there is no Python loop
+over scenarios or agents.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from uavtrack_rl.config import ChannelConfig, EnvConfig, validate_env_config
+from uavtrack_rl.envs.placement import pairwise_distances, sample_start
+from uavtrack_rl.localization import crlb_rmse, tswls
+from uavtrack_rl.sim import (
+    bs_link,
+    capped_speed,
+    flight_energy,
+    make_trajectory,
+    range_variance,
+    step_uavs,
+    transmit_energy,
+)
+
+_DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
+
+
+def _put(buffer: Tensor, idx: Tensor, value: Any) -> Tensor:
+    """``buffer`` with rows ``idx`` replaced by ``value``, as a new tensor."""
+    out = buffer.clone()
+    out[idx] = value
+    return out
+
+
+class Measurement(NamedTuple):
+    """What one sensing slot produces (all batched over the scenarios it was computed for)."""
+
+    range_sums: Tensor  # (n, M) measured r_hat (m)
+    estimate: Tensor  # (n, 3) BS estimate (m)
+    error: Tensor  # (n,) ||s_hat - s|| (m)
+    crlb: Tensor  # (n,) CRLB RMSE of this geometry (m)
+    snr_db: Tensor  # (n, M) sensing SNR
+    bs_snr_db: Tensor  # (n, M) passive-to-BS SNR
+    outage: Tensor  # (n, M) bool, report missed the deadline
+    failed: Tensor  # (n,) bool, TSWLS ill-conditioned or < 4 ranges reached the BS
+    transmit_energy: Tensor  # (n,) active UAV's transmit energy this slot (J)
+
+
+class UAVTrackingEnv(EnvBase):
+    """Cooperative multi-UAV 3D target tracking, batched over ``num_envs`` scenarios.
+
+    Spec layout (SPEC 10), with E = ``num_envs``, A = ``1 + n_passive``, U = the active UAV's joint
+    (power, yaw, pitch) action count:
+
+    - ``("agents", "observation")`` ``(E, A, obs_dim)``: scaled position, ``cos/sin`` heading, scaled
+      range sum (0 for the active UAV), optional estimate offset and time;
+    - ``("agents", "action")`` ``(E, A)`` categorical over U (power is the slowest digit),
+      ``("agents", "action_mask")`` ``(E, A, U)`` (passive rows allow the first ``n_yaw*n_pitch``);
+    - ``"state"`` ``(E, A*obs_dim)``; ``"reward"`` ``(E, 1)`` and ``("agents", "reward")`` ``(E, A, 1)``;
+      ``done``/``terminated``/``truncated`` ``(E, 1)`` (the end at V slots is a truncation);
+    - per-slot info: ``target_position``, ``estimate``, ``error_m``, ``crlb_m``, ``snr_db``,
+      ``bs_snr_db``, ``outage``, ``localization_failed``, ``violations``, ``altitude_violations``,
+      ``transmit_energy_j``, ``("agents", "flight_energy_j")``, ``step_count``.
+
+    Args:
+        env_cfg: :class:`uavtrack_rl.config.EnvConfig`.
+        channel_cfg: :class:`uavtrack_rl.config.ChannelConfig`.
+        num_envs: E.
+        device: torch device of every tensor.
+        seed: seed of the env's own generator.
+        dtype: float dtype of positions and observations.
+    """
+
+    batch_locked = True
+
+    def __init__(self, env_cfg: EnvConfig, channel_cfg: ChannelConfig, num_envs: int = 1,
+                 device: Any = "cpu", seed: int = 0, dtype: torch.dtype = torch.float32):
+        validate_env_config(env_cfg, channel_cfg)
+        if num_envs < 1:
+            raise ValueError(f"invalid num_envs={num_envs!r}: must be >= 1")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.cfg, self.channel_cfg, self.dtype = env_cfg, channel_cfg, dtype
+        self.num_envs = num_envs
+        self.n_passive = env_cfg.n_passive
+        self.n_agents = 1 + self.n_passive
+        kin = env_cfg.kinematics
+        f = dict(device=self.device, dtype=dtype)
+        self._yaw_grid = torch.tensor([math.radians(a) for a in kin.yaw_grid_deg], **f)
+        self._pitch_grid = torch.tensor([math.radians(a) for a in kin.pitch_grid_deg], **f)
+        self._power_levels = torch.tensor(list(env_cfg.sensing.power_levels_w), **f)
+        self._bs_position = torch.tensor(list(env_cfg.bs_position_m), **f)
+        self.n_moves = len(kin.yaw_grid_deg) * len(kin.pitch_grid_deg)
+        self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
+        mask = torch.zeros(self.n_agents, self.n_actions, dtype=torch.bool, device=self.device)
+        mask[0] = True
+        mask[1:, : self.n_moves] = True
+        self._action_mask = mask.expand(num_envs, -1, -1).contiguous()
+        self._triu = torch.triu(torch.ones(self.n_agents, self.n_agents, dtype=torch.bool,
+                                           device=self.device), diagonal=1)
+        self.obs_dim = 6 + 3 * env_cfg.obs.include_estimate + env_cfg.obs.include_time
+        self._make_specs()
+        # Per-scenario state buffers.
+        e, a, v = num_envs, self.n_agents, env_cfg.episode_slots
+        self._uav_pos = torch.zeros(e, a, 3, **f)
+        self._heading = torch.zeros(e, a, **f)
+        self._target_path = torch.zeros(e, v + 1, 3, **f)
+        self._t = torch.zeros(e, dtype=torch.long, device=self.device)
+        self._estimate = torch.zeros(e, 3, **f)
+        self._range_sums = torch.zeros(e, self.n_passive, **f)
+        self._last: Measurement | None = None  # latest measurement of every scenario
+        self._set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        e, a, m, u = self.num_envs, self.n_agents, self.n_passive, self.n_actions
+        dev, dt = self.device, self.dtype
+
+        def real(*shape):
+            return Unbounded(shape=(e, *shape), device=dev, dtype=dt)
+
+        def flag(*shape):
+            return Binary(n=shape[-1], shape=(e, *shape), device=dev, dtype=torch.bool)
+
+        self.full_observation_spec = Composite(
+            agents=Composite(
+                observation=Unbounded(shape=(e, a, self.obs_dim), device=dev, dtype=dt),
+                action_mask=Binary(n=u, shape=(e, a, u), device=dev, dtype=torch.bool),
+                flight_energy_j=Unbounded(shape=(e, a, 1), device=dev, dtype=dt),
+                shape=(e, a), device=dev),
+            state=real(a * self.obs_dim),
+            target_position=real(3), estimate=real(3), error_m=real(1), crlb_m=real(1),
+            snr_db=real(m), bs_snr_db=real(m), outage=flag(m), localization_failed=flag(1),
+            violations=real(1), altitude_violations=real(1), transmit_energy_j=real(1),
+            step_count=Unbounded(shape=(e, 1), device=dev, dtype=torch.long),
+            shape=(e,), device=dev)
+        self.full_action_spec = Composite(
+            agents=Composite(
+                action=Categorical(u, shape=(e, a), device=dev, dtype=torch.long,
+                                   mask=self._action_mask.clone()),
+                shape=(e, a), device=dev),
+            shape=(e,), device=dev)
+        self.full_reward_spec = Composite(
+            reward=real(1),
+            agents=Composite(reward=Unbounded(shape=(e, a, 1), device=dev, dtype=dt), shape=(e, a),
+                             device=dev),
+            shape=(e,), device=dev)
+        self.full_done_spec = Composite(
+            done=flag(1), terminated=flag(1), truncated=flag(1), shape=(e,), device=dev)
+
+    # ---------------------------------------------------------------- seeding
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = torch.Generator(device=self.device)
+        self._rng.manual_seed(0 if seed is None else int(seed))
+
+    # ---------------------------------------------------------------- physics
+    def _trajectories(self, n: int) -> Tensor:
+        """``(n, V+1, 3)`` target paths for ``n`` new episodes (SPEC 3)."""
+        t = self.cfg.trajectory
+        common = dict(dt_s=self.cfg.kinematics.dt_s, device=self.device, dtype=self.dtype)
+        offset = None
+        if t.start_jitter_m > 0:
+            offset = t.start_jitter_m * (2 * torch.rand(n, 3, generator=self._rng, device=self.device,
+                                                        dtype=self.dtype) - 1)
+        if t.name == "line":
+            params = dict(start_m=t.start_m, end_m=t.end_m, speed_mps=t.speed_mps, offset=offset)
+        elif t.name in ("c_curve", "s_curve"):
+            phase = None
+            if t.phase_jitter_deg > 0:
+                phase = math.radians(t.phase_jitter_deg) * (
+                    2 * torch.rand(n, generator=self._rng, device=self.device, dtype=self.dtype) - 1)
+            params = dict(start_m=t.start_m, speed_mps=t.speed_mps, sweep_deg=t.sweep_deg,
+                          climb_mps=t.climb_mps, heading_deg=t.heading_deg, offset=offset, phase=phase)
+        else:
+            params = dict(start_m=t.start_m, speed_mps=t.speed_mps, max_turn_deg=t.max_turn_deg,
+                          max_pitch_deg=t.max_pitch_deg, min_altitude_m=t.min_altitude_m, offset=offset)
+        return make_trajectory(t.name, n, self.cfg.episode_slots, generator=self._rng, **params, **common)
+
+    def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor,
+                 previous: Tensor | None) -> Measurement:
+        """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB."""
+        cfg, ch = self.cfg, self.channel_cfg
+        active, passive = uav_pos[:, 0], uav_pos[:, 1:]
+        d0 = (target - active).norm(dim=-1)  # (n,)
+        dm = (passive - target.unsqueeze(1)).norm(dim=-1)  # (n, M)
+        noise, sensing = cfg.noise, cfg.sensing
+        variance, snr_db = range_variance(  # SPEC 5
+            noise.model, power_w, d0, dm, k_ref=noise.k_ref, p_ref_w=noise.p_ref_w,
+            bandwidth_hz=sensing.bandwidth_hz, processing_gain=noise.processing_gain,
+            fixed_snr_db=noise.fixed_snr_db, noise_dbm=sensing.noise_dbm,
+            calib_distance_m=noise.calib_distance_m)
+        true_sums = d0.unsqueeze(-1) + dm  # eq. 2
+        range_sums = true_sums + variance.sqrt() * torch.randn(
+            true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
+        _, tx_energy = transmit_energy(power_w, 10.0 ** (snr_db / 10.0), payload_bits=sensing.payload_bits,
+                                       bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
+        link = bs_link(  # SPEC 7, eqs. 7-12
+            passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,
+            eta_los_db=ch.eta_los_db, eta_nlos_db=ch.eta_nlos_db, mu_los=ch.mu_los, mu_nlos=ch.mu_nlos,
+            carrier_hz=cfg.link.carrier_hz, shadow_var_los_db2=ch.shadow_var_los_db2,
+            shadow_var_nlos_db2=ch.shadow_var_nlos_db2, tx_power_w=cfg.link.tx_power_w,
+            noise_dbm=sensing.noise_dbm, bandwidth_hz=sensing.bandwidth_hz,
+            payload_bits=cfg.link.payload_bits, deadline_s=cfg.link.deadline_s)
+        outage = link.outage
+        # [D] a dropped report gets no weight; with < 4 reports the BS keeps its previous estimate.
+        bs_variance = torch.where(outage, variance * _DROPPED_VARIANCE_SCALE, variance)
+        sol = tswls(active, passive, range_sums, bs_variance, refine_steps=cfg.localization.refine_steps,
+                    fallback=previous, stage2=cfg.localization.stage2)
+        too_few = (~outage).sum(dim=-1) < 4
+        estimate = sol.position
+        if previous is not None:
+            estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
+        error = (estimate - target).norm(dim=-1)
+        crlb = crlb_rmse(target, active, passive, variance)
+        return Measurement(range_sums, estimate, error, crlb, snr_db, link.snr_db, outage,
+                           sol.failed | too_few, tx_energy)
+
+    def _observation(self) -> Tensor:
+        """``(E, A, obs_dim)`` per-agent observations (SPEC 10) from the state buffers."""
+        o = self.cfg.obs
+        pos = self._uav_pos
+        parts = [pos * o.position_scale, self._heading.cos().unsqueeze(-1), self._heading.sin().unsqueeze(-1),
+                 torch.cat((torch.zeros_like(self._range_sums[:, :1]), self._range_sums), dim=1).unsqueeze(-1)
+                 * o.range_scale]
+        if o.include_estimate:
+            parts.append((self._estimate.unsqueeze(1) - pos) * o.position_scale)
+        if o.include_time:
+            frac = (self._t.to(self.dtype) / self.cfg.episode_slots).view(-1, 1, 1)
+            parts.append(frac.expand(-1, self.n_agents, 1))
+        return torch.cat(parts, dim=-1)
+
+    def _violations(self, target: Tensor) -> Tensor:
+        """``(E,)`` number of violated distance constraints (6e-6f) this slot."""
+        c = self.cfg.constraints
+        d_target = (self._uav_pos - target.unsqueeze(1)).norm(dim=-1)
+        d_pair = pairwise_distances(self._uav_pos)[:, self._triu]
+        bad_target = (d_target < c.l_min_m) | (d_target > c.l_max_m)
+        bad_pair = (d_pair < c.l_min_m) | (d_pair > c.l_max_m)
+        return bad_target.sum(-1) + bad_pair.sum(-1)
+
+    def _output(self, meas: Measurement, target: Tensor, violations: Tensor, altitude: Tensor,
+                flight_j: Tensor, reward: Tensor | None, terminated: Tensor) -> TensorDict:
+        e, a = self.num_envs, self.n_agents
+        obs = self._observation()
+        truncated = (self._t >= self.cfg.episode_slots).unsqueeze(-1)
+        agents = {"observation": obs, "action_mask": self._action_mask.clone(),
+                  "flight_energy_j": flight_j.unsqueeze(-1)}
+        out = {
+            "state": obs.reshape(e, a * self.obs_dim),
+            "target_position": target, "estimate": meas.estimate,
+            "error_m": meas.error.unsqueeze(-1), "crlb_m": meas.crlb.unsqueeze(-1),
+            "snr_db": meas.snr_db, "bs_snr_db": meas.bs_snr_db, "outage": meas.outage,
+            "localization_failed": meas.failed.unsqueeze(-1),
+            "violations": violations.to(self.dtype).unsqueeze(-1),
+            "altitude_violations": altitude.to(self.dtype).unsqueeze(-1),
+            "transmit_energy_j": meas.transmit_energy.unsqueeze(-1),
+            "step_count": self._t.unsqueeze(-1).clone(),
+            "terminated": terminated, "truncated": truncated, "done": terminated | truncated,
+        }
+        if reward is not None:
+            out["reward"] = reward.unsqueeze(-1)
+            agents["reward"] = reward.view(e, 1, 1).expand(e, a, 1).clone()
+        out["agents"] = TensorDict(agents, batch_size=(e, a), device=self.device)
+        return TensorDict(out, batch_size=(e,), device=self.device)
+
+    # ------------------------------------------------------------ reset/step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        e = self.num_envs
+        idx = torch.arange(e, device=self.device)
+        if self._last is not None and tensordict is not None and "_reset" in tensordict.keys():
+            idx = tensordict.get("_reset").reshape(e).nonzero().squeeze(-1)
+        if idx.numel():
+            cfg, init = self.cfg, self.cfg.init
+            path = self._trajectories(idx.numel())
+            pos, heading, _ = sample_start(
+                path[:, 0], self.n_agents, mode=init.mode, radius_m=init.radius_m,
+                distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
+                min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
+            # Slot 0 is sensed at full power so the BS has a first estimate (SPEC 6.4 fallback).
+            meas = self._measure(pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None)
+            # Out-of-place writes: tensors handed out by earlier steps must not change.
+            self._target_path = _put(self._target_path, idx, path)
+            self._uav_pos = _put(self._uav_pos, idx, pos)
+            self._heading = _put(self._heading, idx, heading)
+            self._t = _put(self._t, idx, 0)
+            self._estimate = _put(self._estimate, idx, meas.estimate)
+            self._range_sums = _put(self._range_sums, idx, meas.range_sums)
+            self._last = meas if self._last is None else Measurement(
+                *[_put(old, idx, new) for old, new in zip(self._last, meas)])
+        target = self._current_target()
+        zeros = torch.zeros(e, device=self.device, dtype=self.dtype)
+        terminated = torch.zeros(e, 1, dtype=torch.bool, device=self.device)
+        return self._output(self._last, target, self._violations(target), zeros,
+                            zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
+
+    def _current_target(self) -> Tensor:
+        return self._target_path[torch.arange(self.num_envs, device=self.device), self._t]
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        cfg, kin = self.cfg, self.cfg.kinematics
+        action = tensordict.get(("agents", "action")).long()
+        move = action % self.n_moves  # power is the slowest digit (SPEC 10)
+        yaw = self._yaw_grid[move // len(kin.pitch_grid_deg)]
+        pitch = self._pitch_grid[move % len(kin.pitch_grid_deg)]
+        power_w = self._power_levels[(action[:, 0] // self.n_moves).clamp_max(len(self._power_levels) - 1)]
+        speed = torch.full_like(yaw, kin.speed_mps)
+        en = cfg.energy
+        if en.flight_cap_j is not None:  # SPEC 8 [D]: fly the largest speed meeting the cap
+            speed = capped_speed(speed, pitch, kin.dt_s, en.flight_cap_j,
+                                 include_blade_profile=en.include_blade_profile)
+        flight_j = flight_energy(speed, pitch, kin.dt_s, include_blade_profile=en.include_blade_profile)
+        self._uav_pos, self._heading, clipped = step_uavs(  # eq. 1
+            self._uav_pos, self._heading, yaw, pitch, speed, kin.dt_s, yaw_mode=kin.yaw_mode,
+            z_min_m=kin.z_min_m)
+        self._t = (self._t + 1).clamp_max(cfg.episode_slots)
+        target = self._current_target()
+        meas = self._measure(self._uav_pos, target, power_w, self._estimate)
+        self._estimate = meas.estimate
+        self._range_sums = meas.range_sums
+        self._last = meas
+        violations = self._violations(target)
+        energy_violation = meas.transmit_energy > cfg.sensing.e_max_j  # (6a), never binds (SPEC 5)
+        rw = cfg.reward
+        reward = (-meas.error.clamp_max(rw.error_clip_m) - rw.violation_penalty * violations
+                  - rw.energy_weight * meas.transmit_energy)  # SPEC 9
+        terminated = (violations > 0) if rw.terminate_on_violation else torch.zeros_like(violations, dtype=torch.bool)
+        return self._output(meas, target, violations + energy_violation, clipped.sum(-1), flight_j, reward,
+                            terminated.unsqueeze(-1))
