@@ -1,10 +1,14 @@
-# Root config. The schema (uavtrack_rl.config.RootConfig) validates every key and type.
+# Root config. The schema (uavtrack_rl.config.RootConfig) validates every key and type;
+# uavtrack_rl.config.validate_* check the ranges before anything runs.
 defaults:
   - base_config
+  - _self_
   - env: s_curve
   - channel: paper
-  - _self_
+  - algo: zdrl
+  - preset: quick
 
 seed: 0
 device: cpu
 num_envs: 256
+resume: null

@@ -188,15 +188,66 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
+ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random")
+TAU_GRIDS = ("paper", "midpoint")
+MEAN_MIXERS = ("sum", "qmix")
+
+
+@dataclass
+class AlgoConfig:
+    """One method (ALGORITHMS.md). Keys a method does not use are ignored by it."""
+
+    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random
+    gamma: float = 0.9  # Table III
+    lr: float = 5.0e-4  # Table III
+    hidden_layers: int = 2  # Table III: 2 x 64
+    hidden_units: int = 64
+    n_quantiles: int = 8  # ZD-RL's N (Fig. 9 sweeps it)
+    tau_grid: str = "paper"  # [D] paper (i/N) | midpoint ((2i-1)/2N)
+    huber_eta: float = 1.0  # [D]
+    mean_mixer: str = "sum"  # ZD-RL: sum (eq. 17) | qmix (DMIX extension)
+    mixing_embed_dim: int = 32  # QMIX
+    double_q: bool = False  # [D] target argmax with the target network (False) or online (True)
+    target_update_episodes: int = 200  # Table III: hard update every 200 finished episodes
+    soft_update_tau: Optional[float] = None  # set to use SoftUpdate(tau) every gradient step
+    grad_clip_norm: float = 10.0  # [D]
+    eps_start: float = 1.0  # [D] linear epsilon schedule
+    eps_end: float = 0.05
+    eps_fraction: float = 0.5  # of total frames
+
+
+@dataclass
+class TrainConfig:
+    """The shared off-policy protocol (ALGORITHMS.md 3); presets set the budget."""
+
+    total_frames: int = 200_000  # joint transitions collected (one per scenario per slot)
+    frames_per_batch: int = 2048  # collected between update rounds
+    updates_per_batch: int = 4  # gradient updates ("iterations") per collected batch
+    batch_size: int = 512  # Table III, joint transitions
+    buffer_size: int = 2000  # Table III, joint transitions
+    init_random_frames: int = 0
+    eval_every_batches: int = 10
+    eval_episodes: int = 64  # fixed evaluation scenarios
+    eval_seed: int = 12345
+    checkpoint_every_batches: int = 10
+    save_buffer: bool = False
+    threads: int = 0  # torch CPU threads, 0 = torch default
+    progress: bool = True
+    max_minutes: Optional[float] = None  # stop (cleanly, with results) after this wall time
+
+
 @dataclass
 class RootConfig:
-    """The composed root of ``conf/config.yaml``. Later groups (algo, preset) extend it."""
+    """The composed root of ``conf/config.yaml``."""
 
     seed: int = 0
     device: str = "cpu"
-    num_envs: int = 256
+    num_envs: int = 256  # scenarios stepping together in the training collector
+    resume: Optional[str] = None  # a run directory to continue from its last checkpoint
     env: EnvConfig = field(default_factory=EnvConfig)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
 
 def register_configs() -> None:
@@ -277,13 +328,63 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
            (ch.shadow_var_los_db2, ch.shadow_var_nlos_db2), "variances must be >= 0 dB^2")
 
 
-def to_structured(cfg: Any, schema: type = RootConfig) -> Any:
+def validate_train_config(cfg: "RootConfig") -> None:
+    """Range checks of the algo and train nodes; raises :class:`ConfigError`."""
+    a, t = cfg.algo, cfg.train
+    _check(a.name in ALGORITHM_NAMES, "algo.name", a.name, f"must be one of {list(ALGORITHM_NAMES)}")
+    _check(0 <= a.gamma < 1, "algo.gamma", a.gamma, "must lie in [0, 1)")
+    _check(a.lr > 0, "algo.lr", a.lr, "must be > 0")
+    _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
+           (a.hidden_layers, a.hidden_units), "must both be >= 1")
+    _check(a.n_quantiles >= 1, "algo.n_quantiles", a.n_quantiles, "must be >= 1")
+    _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
+    _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
+    _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")
+    _check(a.target_update_episodes >= 1, "algo.target_update_episodes", a.target_update_episodes, "must be >= 1")
+    _check(a.soft_update_tau is None or 0 < a.soft_update_tau <= 1, "algo.soft_update_tau",
+           a.soft_update_tau, "must lie in (0, 1] or be null")
+    _check(a.grad_clip_norm > 0, "algo.grad_clip_norm", a.grad_clip_norm, "must be > 0")
+    _check(0 <= a.eps_end <= a.eps_start <= 1, "algo.eps_start/eps_end", (a.eps_start, a.eps_end),
+           "must satisfy 0 <= eps_end <= eps_start <= 1")
+    _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
+    _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
+    _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
+           "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")
+    _check(t.total_frames >= t.frames_per_batch, "train.total_frames", t.total_frames,
+           f"must be >= train.frames_per_batch={t.frames_per_batch}")
+    _check(t.updates_per_batch >= 0, "train.updates_per_batch", t.updates_per_batch, "must be >= 0")
+    _check(t.batch_size >= 1, "train.batch_size", t.batch_size, "must be >= 1")
+    _check(t.buffer_size >= t.batch_size, "train.buffer_size", t.buffer_size,
+           f"must be >= train.batch_size={t.batch_size}")
+    _check(t.eval_every_batches >= 1, "train.eval_every_batches", t.eval_every_batches, "must be >= 1")
+    _check(t.eval_episodes >= 1, "train.eval_episodes", t.eval_episodes, "must be >= 1")
+    _check(t.checkpoint_every_batches >= 1, "train.checkpoint_every_batches", t.checkpoint_every_batches,
+           "must be >= 1")
+    _check(t.threads >= 0, "train.threads", t.threads, "must be >= 0")
+    _check(cfg.device == "cpu" or cfg.device.startswith("cuda"), "device", cfg.device, "must be cpu or cuda[:i]")
+
+
+def _check_known_keys(node: Any, schema: Any, prefix: str) -> None:
+    """Raise :class:`ConfigError` for a key of ``node`` that ``schema`` (a structured node) lacks."""
+    if not isinstance(node, DictConfig) or not isinstance(schema, DictConfig):
+        return
+    for key in node.keys():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        if key not in schema:
+            raise ConfigError(path, node[key], f"unknown key; allowed keys here: {sorted(schema.keys())}")
+        _check_known_keys(node[key], schema[key], path)
+
+
+def to_structured(cfg: Any, schema: type = RootConfig, prefix: str = "") -> Any:
     """Merge ``cfg`` (DictConfig, dict or dataclass) into ``schema`` and return the dataclass object.
 
-    Unknown keys and wrong types raise OmegaConf's errors, which name the key.
+    Unknown keys (also ones forced in with Hydra's ``+``) raise :class:`ConfigError` naming the key;
+    wrong types raise OmegaConf's errors, which name the key too.
     """
     if isinstance(cfg, schema):
         return cfg
     base = OmegaConf.structured(schema)
-    merged = OmegaConf.merge(base, cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg))
+    node = cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg)
+    _check_known_keys(node, base, prefix)
+    merged = OmegaConf.merge(base, node)
     return OmegaConf.to_object(merged)

@@ -18,8 +18,8 @@ def make_env(cfg: Any, num_envs: int | None = None, device: Any = None, seed: in
     The ``env`` and ``channel`` nodes are validated (types by the schema, ranges by
     :func:`uavtrack_rl.config.validate_env_config`) before anything is built.
     """
-    env_cfg = to_structured(cfg.env, EnvConfig)
-    channel_cfg = to_structured(cfg.channel, ChannelConfig)
+    env_cfg = to_structured(cfg.env, EnvConfig, "env")
+    channel_cfg = to_structured(cfg.channel, ChannelConfig, "channel")
     num_envs = int(cfg.num_envs if num_envs is None else num_envs)
     device = cfg.device if device is None else device
     seed = int(cfg.seed if seed is None else seed)

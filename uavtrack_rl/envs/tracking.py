@@ -32,6 +32,7 @@ from uavtrack_rl.sim import (
 )
 
 _DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
+_DB_TO_NEPER = math.log(10.0) / 10.0  # 10^(x/10) = exp(x * this)
 
 
 def _put(buffer: Tensor, idx: Tensor, value: Any) -> Tensor:
@@ -200,7 +201,7 @@ class UAVTrackingEnv(EnvBase):
         true_sums = d0.unsqueeze(-1) + dm  # eq. 2
         range_sums = true_sums + variance.sqrt() * torch.randn(
             true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
-        _, tx_energy = transmit_energy(power_w, 10.0 ** (snr_db / 10.0), payload_bits=sensing.payload_bits,
+        _, tx_energy = transmit_energy(power_w, torch.exp(snr_db * _DB_TO_NEPER), payload_bits=sensing.payload_bits,
                                        bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
         link = bs_link(  # SPEC 7, eqs. 7-12
             passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,

@@ -1,0 +1,2 @@
+# VD-RL = VDN: TorchRL VDNMixer + QMixerLoss.
+name: vdn

@@ -1,0 +1,13 @@
+# @package _global_
+# The paper's scale (Table III / IV: about 2e5 iterations, batch 512, buffer 2000): a GPU or a
+# cluster through a Hydra launcher.
+num_envs: 512
+train:
+  total_frames: 12000000
+  frames_per_batch: 7680
+  updates_per_batch: 128
+  batch_size: 512
+  buffer_size: 2000
+  eval_every_batches: 25
+  eval_episodes: 256
+  checkpoint_every_batches: 25

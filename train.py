@@ -1,0 +1,26 @@
+"""Train one method on one scenario: ``python train.py algo=zdrl env=s_curve`` (``-m`` sweeps).
+
+A run writes into its Hydra run directory: TensorBoard events, ``checkpoint.pt``, ``results.json``.
+Continue a killed run with ``python train.py resume=<run dir>``.
+"""
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+import uavtrack_rl.config  # noqa: F401  (registers the config schema before Hydra composes)
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    from uavtrack_rl.training import run
+
+    results = run(cfg, HydraConfig.get().runtime.output_dir)
+    print(f"final eval: mean error {results['eval']['error_m']:.2f} m, median {results['eval']['error_median_m']:.2f} m, "
+          f"CRLB {results['eval']['crlb_m']:.2f} m | random {results['reference']['random']['error_m']:.2f} m, "
+          f"pursuit {results['reference']['pursuit']['error_m']:.2f} m")
+    return results["eval"]["error_m"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""One small builder per method (ALGORITHMS.md): policy, exploration, loss, target updater.
+
+Library pieces used as they are: TorchRL's ``MultiAgentMLP``, ``QValueModule``, ``EGreedyModule``,
+``VDNMixer``, ``QMixer``, ``QMixerLoss``, ``DQNLoss``, ``HardUpdate``/``SoftUpdate``. This project
+adds the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss (``uavtrack_rl.modules`` /
+``uavtrack_rl.objectives``) and the scripted reference policies (``uavtrack_rl.algorithms.scripted``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueModule
+from torchrl.modules.models.multiagent import QMixer, VDNMixer
+from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
+from torchrl.objectives.utils import TargetNetUpdater
+
+from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
+from uavtrack_rl.config import AlgoConfig
+from uavtrack_rl.envs import UAVTrackingEnv
+from uavtrack_rl.modules import make_zd_mixer_module, make_zdrl_actor
+from uavtrack_rl.objectives import ZDRLLoss
+
+GROUP = "agents"
+OBS = (GROUP, "observation")
+MASK = (GROUP, "action_mask")
+ACTION = (GROUP, "action")
+ACTION_VALUE = (GROUP, "action_value")
+CHOSEN_VALUE = (GROUP, "chosen_action_value")
+
+
+@dataclass
+class Algorithm:
+    """What the trainer needs of a method; ``loss is None`` for the scripted references."""
+
+    name: str
+    policy: Callable[[TensorDictBase], TensorDictBase]  # greedy (evaluation)
+    exploration_policy: Callable[[TensorDictBase], TensorDictBase] | None = None
+    loss: LossModule | None = None
+    target_updater: TargetNetUpdater | None = None
+    exploration: EGreedyModule | None = None
+    per_episode_target_update: bool = True  # HardUpdate counts finished episodes
+    prepare_batch: Callable[[TensorDictBase], TensorDictBase] | None = None
+
+    @property
+    def trainable(self) -> bool:
+        return self.loss is not None
+
+
+def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAgentMLP:
+    """Per-UAV MLPs with separate weights (no parameter sharing, as in the paper)."""
+    return MultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=n_outputs, n_agents=env.n_agents,
+                         centralized=False, share_params=False, depth=cfg.hidden_layers,
+                         num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
+
+
+def _exploration(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> EGreedyModule:
+    return EGreedyModule(env.full_action_spec.clone(), eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
+                         annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
+                         action_key=ACTION, action_mask_key=MASK, device=env.device)
+
+
+def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
+    """Masked per-agent Q network + QValueModule (greedy) + EGreedyModule (exploration)."""
+    net = TensorDictModule(_agent_mlp(env, cfg, env.n_actions), in_keys=[OBS], out_keys=[ACTION_VALUE])
+    qvalue = QValueModule(action_value_key=ACTION_VALUE, action_mask_key=MASK,
+                          out_keys=[ACTION, ACTION_VALUE, CHOSEN_VALUE], spec=env.full_action_spec,
+                          action_space="categorical")
+    policy = TensorDictSequential(net, qvalue)
+    explore = _exploration(env, cfg, total_frames)
+    return policy, TensorDictSequential(policy, explore), explore
+
+
+def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:
+    if cfg.soft_update_tau is not None:
+        return SoftUpdate(loss, tau=cfg.soft_update_tau), False
+    return HardUpdate(loss, value_network_update_interval=cfg.target_update_episodes), True
+
+
+def _require_no_double_q(cfg: AlgoConfig) -> None:
+    if cfg.double_q:
+        raise ValueError(f"invalid config value algo.double_q=True for algo.name={cfg.name!r}: TorchRL's "
+                         "QMixerLoss takes the target argmax with the target network only; allowed: false")
+
+
+def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """VDN (``VDNMixer``) or QMIX (``QMixer`` on the concatenated observations) with ``QMixerLoss``."""
+    _require_no_double_q(cfg)
+    policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
+    if cfg.name == "vdn":
+        mixer = TensorDictModule(VDNMixer(n_agents=env.n_agents, device=env.device),
+                                 in_keys=[CHOSEN_VALUE], out_keys=["chosen_action_value"])
+    else:
+        mixer = TensorDictModule(
+            QMixer(state_shape=(env.n_agents * env.obs_dim,), mixing_embed_dim=cfg.mixing_embed_dim,
+                   n_agents=env.n_agents, device=env.device),
+            in_keys=[CHOSEN_VALUE, "state"], out_keys=["chosen_action_value"])
+    loss = QMixerLoss(policy, mixer, delay_value=True, action_space=env.full_action_spec[ACTION])
+    loss.make_value_estimator(gamma=cfg.gamma)
+    updater, per_episode = _updater(loss, cfg)
+    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode)
+
+
+def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
+    """Independent learners regress on ``("agents", "reward")``: give them per-agent done flags too."""
+    a = batch.get(("next", GROUP, "reward")).shape[-2]
+    for key in ("done", "terminated"):
+        flag = batch.get(("next", key))
+        batch.set(("next", GROUP, key), flag.unsqueeze(-2).expand(*flag.shape[:-1], a, 1))
+    return batch
+
+
+def build_idqn(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """Independent DQN: TorchRL ``DQNLoss`` on the per-agent keys, no mixer."""
+    policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
+    loss = DQNLoss(policy, delay_value=True, double_dqn=cfg.double_q, action_space=env.full_action_spec[ACTION])
+    loss.set_keys(action_value=ACTION_VALUE, value=CHOSEN_VALUE, action=ACTION, reward=(GROUP, "reward"),
+                  done=(GROUP, "done"), terminated=(GROUP, "terminated"))
+    loss.make_value_estimator(gamma=cfg.gamma)
+    updater, per_episode = _updater(loss, cfg)
+    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode, _per_agent_done)
+
+
+def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """ZD-RL: per-UAV quantile networks, the ZD mixer (eq. 17) and the quantile Huber loss (eq. 18)."""
+    actor = make_zdrl_actor(env.obs_dim, env.n_agents, env.n_actions, cfg.n_quantiles, env.full_action_spec,
+                            eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
+                            annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
+                            depth=cfg.hidden_layers, num_cells=cfg.hidden_units, device=env.device)
+    mixer = make_zd_mixer_module(env.n_agents, cfg.n_quantiles, mean_mixer=cfg.mean_mixer,
+                                 state_shape=(env.n_agents * env.obs_dim,),
+                                 mixing_embed_dim=cfg.mixing_embed_dim, device=env.device)
+    loss = ZDRLLoss(actor.value_network, mixer, gamma=cfg.gamma, n_quantiles=cfg.n_quantiles,
+                    tau_grid=cfg.tau_grid, huber_eta=cfg.huber_eta, double_q=cfg.double_q)
+    updater, per_episode = _updater(loss, cfg)
+    return Algorithm(cfg.name, actor.policy, actor.exploration_policy, loss, updater,
+                     actor.exploration_policy[-1], per_episode)
+
+
+def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    return Algorithm("pursuit", PursuitPolicy(env))
+
+
+def build_random(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    return Algorithm("random", RandomPolicy(env))
+
+
+ALGORITHMS: dict[str, Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]] = {
+    "zdrl": build_zdrl,
+    "vdn": build_mixer_method,
+    "qmix": build_mixer_method,
+    "idqn": build_idqn,
+    "pursuit": build_pursuit,
+    "random": build_random,
+}
+
+
+def build_algorithm(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """The registry entry for ``cfg.name`` built on ``env`` (its specs size the networks)."""
+    if cfg.name not in ALGORITHMS:
+        raise ValueError(f"invalid config value algo.name={cfg.name!r}: must be one of {sorted(ALGORITHMS)}")
+    return ALGORITHMS[cfg.name](env, cfg, total_frames)
+
+
+def policy_for_env(algo: Algorithm, env: UAVTrackingEnv) -> Callable[[TensorDictBase], TensorDictBase]:
+    """The greedy policy, rebuilt for ``env`` where it is a scripted, env-shaped one."""
+    if algo.name == "pursuit":
+        return PursuitPolicy(env)
+    if algo.name == "random":
+        return RandomPolicy(env)
+    return algo.policy
+
+
+__all__ = ["Algorithm", "ALGORITHMS", "build_algorithm", "policy_for_env"]

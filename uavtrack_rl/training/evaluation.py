@@ -1,0 +1,68 @@
+"""Greedy evaluation on a fixed set of scenarios (ALGORITHMS.md 3)."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from uavtrack_rl.envs import UAVTrackingEnv
+
+
+def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env: UAVTrackingEnv, seed: int
+             ) -> tuple[dict[str, float], TensorDictBase]:
+    """Run one episode in each of ``env``'s scenarios with ``policy``, greedily.
+
+    The env is re-seeded with ``seed`` first, so every call sees the same starts and noise draws
+    (comparable curves). Returns the metrics and the rollout ``(E, V)``.
+
+    Metrics (over all scenarios and slots): ``error_m`` (mean), ``error_median_m``,
+    ``error_rmse_m``, ``crlb_m`` (mean CRLB of the flown geometry), ``reward_sum`` (mean per
+    episode), ``violation_rate`` (fraction of slots with any violated constraint),
+    ``failure_rate`` (fraction of slots where TSWLS failed), ``outage_rate``.
+    """
+    env.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(env.cfg.episode_slots, policy, break_when_any_done=False)
+    nxt = rollout.get("next")
+    error = nxt.get("error_m").flatten().double()
+    metrics: dict[str, Any] = {
+        "error_m": error.mean().item(),
+        "error_median_m": error.median().item(),
+        "error_rmse_m": error.pow(2).mean().sqrt().item(),
+        "crlb_m": nxt.get("crlb_m").double().mean().item(),
+        "reward_sum": nxt.get("reward").double().sum(dim=1).mean().item(),
+        "violation_rate": (nxt.get("violations") > 0).double().mean().item(),
+        "failure_rate": nxt.get("localization_failed").double().mean().item(),
+        "outage_rate": nxt.get("outage").double().mean().item(),
+    }
+    return metrics, rollout
+
+
+def trajectory_figure(rollout: TensorDictBase, position_scale: float, index: int = 0, title: str = ""):
+    """A 3D matplotlib figure of one scenario: true vs estimated target trajectory, and the UAVs' paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nxt = rollout.get("next")
+    true = nxt.get("target_position")[index].cpu().numpy()
+    est = nxt.get("estimate")[index].cpu().numpy()
+    uavs = (nxt.get(("agents", "observation"))[index, :, :, :3] / position_scale).cpu().numpy()  # (V, A, 3)
+    fig = plt.figure(figsize=(5, 4))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*true.T, "k-", lw=2, label="target (true)")
+    ax.plot(*est.T, "r.--", markersize=3, label="estimate (TSWLS)")
+    for a in range(uavs.shape[1]):
+        ax.plot(*uavs[:, a].T, "-", lw=0.8, color="tab:blue" if a else "tab:orange",
+                label=("active UAV" if a == 0 else "passive UAVs" if a == 1 else None))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    return fig
