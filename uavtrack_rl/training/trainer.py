@@ -148,7 +148,9 @@ class Trainer:
     def reference_policies(self) -> None:
         """Random and pursuit on the evaluation scenarios (once per run)."""
         for name, policy in (("random", RandomPolicy(self.eval_env)), ("pursuit", PursuitPolicy(self.eval_env))):
-            self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
+            with torch.random.fork_rng():  # the same random actions in every run, whatever the method
+                torch.manual_seed(self.cfg.train.eval_seed)
+                self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
 
     # ------------------------------------------------------------- training
     def _update(self, buffer) -> dict[str, float]:
@@ -262,6 +264,18 @@ class Trainer:
         return results
 
 
+def _flat_hparams(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested config -> ``{"a.b": scalar}`` as TensorBoard's hparams need (lists and None as text)."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flat_hparams(value, name + "."))
+        else:
+            flat[name] = value if isinstance(value, (int, float, str, bool)) else str(value)
+    return flat
+
+
 def run(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
     """Entry point of ``train.py``: a new run in ``run_dir``, or ``cfg.resume`` continued in place."""
     resume = cfg.resume if hasattr(cfg, "resume") else None
@@ -273,7 +287,7 @@ def run(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
         cfg = saved
     trainer = Trainer(cfg, run_dir, resume=bool(resume))
     if trainer.algo.trainable:
-        trainer.logger.log_hparams(OmegaConf.to_container(OmegaConf.structured(trainer.cfg), resolve=True))
+        trainer.logger.log_hparams(_flat_hparams(asdict(trainer.cfg)))
     results = trainer.train()
     return results
 
