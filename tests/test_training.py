@@ -1,0 +1,116 @@
+"""The trainer, train.py and the method registry: smoke runs, determinism, resume, config errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from uavtrack_rl.algorithms import ALGORITHMS
+from uavtrack_rl.config import ConfigError
+from uavtrack_rl.envs import compose_config
+from uavtrack_rl.training import RESULTS, Trainer
+
+ROOT = Path(__file__).resolve().parent.parent
+TIMING = {"wall_time_s", "time_per_iteration_s"}
+
+
+def _walk_numbers(tree):
+    if isinstance(tree, dict):
+        for v in tree.values():
+            yield from _walk_numbers(v)
+    elif isinstance(tree, list):
+        for v in tree:
+            yield from _walk_numbers(v)
+    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+        yield tree
+
+
+@pytest.mark.parametrize("method", sorted(ALGORITHMS))
+def test_every_method_trains_under_smoke(method, tmp_path):
+    cfg = compose_config([f"algo={method}", "preset=smoke"])
+    results = Trainer(cfg, tmp_path).train()
+    on_disk = json.loads((tmp_path / RESULTS).read_text())
+    for key in ("iterations", "frames", "wall_time_s", "time_per_iteration_s"):
+        assert key in on_disk
+    assert all(math.isfinite(x) for x in _walk_numbers(on_disk))
+    assert math.isfinite(on_disk["eval"]["error_m"]) and math.isfinite(on_disk["eval"]["crlb_m"])
+    assert math.isfinite(on_disk["eval"]["reward_sum"])
+    for ref in ("random", "pursuit"):
+        assert math.isfinite(on_disk["reference"][ref]["error_m"])
+    if method not in ("pursuit", "random"):
+        assert results["iterations"] == 4 and results["frames"] == 960
+        assert (tmp_path / "checkpoint.pt").exists()
+        assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").rglob("*"))
+
+
+def _strip_timing(results):
+    out = {k: v for k, v in results.items() if k not in TIMING}
+    return json.dumps(out, sort_keys=True)
+
+
+def test_same_seed_same_results(tmp_path):
+    cfg = compose_config(["algo=zdrl", "preset=smoke"])
+    a = Trainer(cfg, tmp_path / "a").train()
+    b = Trainer(cfg, tmp_path / "b").train()
+    assert _strip_timing(a) == _strip_timing(b)
+    c = Trainer(compose_config(["algo=zdrl", "preset=smoke", "seed=1"]), tmp_path / "c").train()
+    assert _strip_timing(a) != _strip_timing(c)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("algo.lrr=0.1", "algo.lrr"),
+    ("train.batch_sise=3", "train.batch_sise"),
+])
+def test_misspelled_key_fails_before_training(override, key, tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "train.py"), override, "preset=smoke",
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert key.split(".")[-1] in proc.stderr + proc.stdout
+    assert not (tmp_path / RESULTS).exists()
+
+
+@pytest.mark.parametrize("override, key", [
+    ("algo.tau_grid=uniform", "algo.tau_grid"),
+    ("algo.gamma=1.5", "algo.gamma"),
+    ("train.frames_per_batch=100", "train.frames_per_batch"),
+])
+def test_invalid_value_fails_before_training(override, key, tmp_path):
+    cfg = compose_config(["preset=smoke", override])
+    with pytest.raises(ConfigError) as err:
+        Trainer(cfg, tmp_path)
+    assert key in str(err.value)
+
+
+def test_killed_run_resumes_with_continuous_counters(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [sys.executable, str(ROOT / "train.py"), "algo=vdn", "preset=smoke", "train.total_frames=9600",
+            "train.eval_every_batches=5", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    ckpt = run_dir / "checkpoint.pt"
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert ckpt.exists(), "no checkpoint was written"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (run_dir / RESULTS).exists(), "the run finished before it was killed; make it longer"
+    import torch
+
+    saved = torch.load(ckpt, weights_only=False)["counters"]
+    assert saved["frames"] > 0
+    resumed = subprocess.run([sys.executable, str(ROOT / "train.py"), f"resume={run_dir}"],
+                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    results = json.loads((run_dir / RESULTS).read_text())
+    assert results["frames"] == 9600 and results["batches"] == 20
+    assert results["iterations"] == 2 * 20  # updates_per_batch x batches, none lost or repeated
+    frames = [h["frames"] for h in results["history"]]
+    assert frames == sorted(frames) and frames[-1] == 9600
