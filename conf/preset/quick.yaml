@@ -2,7 +2,7 @@
 # Minutes on 2 CPU cores (README's main job; the project's reproduction report).
 num_envs: 256
 train:
-  total_frames: 300000
+  total_frames: 307200
   frames_per_batch: 2560
   updates_per_batch: 8
   batch_size: 512

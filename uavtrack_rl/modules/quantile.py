@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
@@ -30,12 +31,69 @@ __all__ = [
 ]
 
 
+class _GatheredHead(torch.autograd.Function):
+    """``out[m, b] = W[m, a_mb] @ h[m, b] + c[m, a_mb]``: the head evaluated at one action per row.
+
+    Gathers the ``N`` weight rows of each sample's action before the matmul (``1 / U`` of the
+    full head's work) and, in backward, scatters the outer products ``g h^T`` back with one
+    ``index_add_`` (autograd's own backward of an advanced-index gather is a much slower
+    ``index_put_``).
+
+    Shapes: ``hidden`` ``(A, B', H)``, ``weight`` ``(A, U, N, H)``, ``bias`` ``(A, U, N)``,
+    ``action`` ``(A, B')`` int64 -> ``(A, B', N)``.
+    """
+
+    @staticmethod
+    def forward(ctx, hidden, weight, bias, action):
+        n_agents, n_actions, n_quantiles, n_hidden = weight.shape
+        n_rows = hidden.shape[0] * hidden.shape[1]
+        agent_offset = torch.arange(n_agents, device=action.device).unsqueeze(-1) * n_actions
+        rows = (action + agent_offset).reshape(-1)  # flat (agent, action) row per sample
+        chosen_weight = weight.reshape(n_agents * n_actions, n_quantiles * n_hidden)
+        chosen_weight = chosen_weight.index_select(0, rows).view(n_rows, n_quantiles, n_hidden)
+        chosen_bias = bias.reshape(n_agents * n_actions, n_quantiles).index_select(0, rows)
+        hidden_rows = hidden.reshape(n_rows, 1, n_hidden)
+        # row-vector form h^T W^T: much faster on CPU than the (N x H) @ (H x 1) bmm
+        out = torch.baddbmm(chosen_bias.unsqueeze(1), hidden_rows, chosen_weight.transpose(1, 2))
+        ctx.save_for_backward(hidden_rows, chosen_weight, rows)
+        ctx.shapes = (hidden.shape, weight.shape, bias.shape)
+        return out.view(*hidden.shape[:2], n_quantiles)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        hidden_rows, chosen_weight, rows = ctx.saved_tensors
+        hidden_shape, weight_shape, bias_shape = ctx.shapes
+        n_rows, n_quantiles, n_hidden = chosen_weight.shape
+        n_weight_rows = weight_shape[0] * weight_shape[1]
+        grad_rows = grad_out.reshape(n_rows, 1, n_quantiles)
+        grad_hidden = grad_weight = grad_bias = None
+        if ctx.needs_input_grad[0]:
+            grad_hidden = torch.bmm(grad_rows, chosen_weight).view(hidden_shape)
+        if ctx.needs_input_grad[1]:
+            outer = grad_rows.view(n_rows, n_quantiles, 1) * hidden_rows  # g h^T, (B'', N, H)
+            grad_weight = chosen_weight.new_zeros(n_weight_rows, n_quantiles * n_hidden)
+            grad_weight.index_add_(0, rows, outer.view(n_rows, -1))
+            grad_weight = grad_weight.view(weight_shape)
+        if ctx.needs_input_grad[2]:
+            grad_bias = grad_out.new_zeros(n_weight_rows, n_quantiles)
+            grad_bias.index_add_(0, rows, grad_rows.view(n_rows, n_quantiles))
+            grad_bias = grad_bias.view(bias_shape)
+        return grad_hidden, grad_weight, grad_bias, None
+
+
 class QuantileAgentNet(nn.Module):
     """Per-agent quantile networks, one set of weights per agent, evaluated in one batched call.
 
-    Wraps TorchRL's :class:`~torchrl.modules.MultiAgentMLP` (``centralized=False``,
+    Holds a TorchRL :class:`~torchrl.modules.MultiAgentMLP` (``centralized=False``,
     ``share_params=False``): agent ``m`` sees only its own observation ``o_m`` and owns its
-    parameters ``omega_m`` (the paper's Algorithm 1 trains one DNN per UAV).
+    parameters ``omega_m`` (the paper's Algorithm 1 trains one DNN per UAV). The stacked
+    per-agent parameters are evaluated with one batched matmul per layer, which also gives two
+    cheaper heads the loss uses (the full head is ``U * N`` wide):
+
+    - :meth:`chosen_quantiles`: the ``N`` outputs of one action per agent (gathered *before* the
+      last matmul);
+    - :meth:`action_means`: ``M(o_m, a) = 1/N sum_i Z(o_m, a, tau_i)`` for all ``a``; the last
+      layer is linear, so this is the last layer with its weights averaged over the quantiles.
 
     Args:
         obs_dim: size of one agent's observation vector.
@@ -46,7 +104,7 @@ class QuantileAgentNet(nn.Module):
     Keyword Args:
         depth: number of hidden layers (paper Table III: 2).
         num_cells: neurons per hidden layer (paper Table III: 64).
-        activation_class: hidden activation.
+        activation_class: hidden activation (parameter-free).
         device: where the parameters live.
 
     Shapes:
@@ -55,8 +113,11 @@ class QuantileAgentNet(nn.Module):
 
     Examples:
         >>> net = QuantileAgentNet(obs_dim=6, n_agents=5, n_actions=100, n_quantiles=8)
-        >>> net(torch.zeros(32, 5, 6)).shape
+        >>> obs = torch.zeros(32, 5, 6)
+        >>> net(obs).shape
         torch.Size([32, 5, 100, 8])
+        >>> net.chosen_quantiles(obs, torch.zeros(32, 5, dtype=torch.long)).shape
+        torch.Size([32, 5, 8])
     """
 
     def __init__(
@@ -87,11 +148,128 @@ class QuantileAgentNet(nn.Module):
             activation_class=activation_class,
             device=device,
         )
+        # layer plan of the per-agent MLP: ("linear", params key) or ("act", module)
+        plan: list[tuple[str, str | nn.Module]] = []
+        for index, layer in enumerate(self.mlp._empty_net):
+            if isinstance(layer, nn.Linear):
+                plan.append(("linear", str(index)))
+            elif next(layer.parameters(), None) is None and next(layer.buffers(), None) is None:
+                plan.append(("act", layer))
+            else:
+                raise TypeError(f"QuantileAgentNet supports Linear + activations, got {layer}.")
+        if plan[-1][0] != "linear":
+            raise TypeError("QuantileAgentNet expects the MLP to end with its Linear head.")
+        self._body_plan = plan[:-1]
+        self._head_key = plan[-1][1]
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        """``(*B, A, obs_dim)`` -> ``(*B, A, U, N)`` quantile values."""
-        # the head is laid out action-major, so the reshape is a free view
-        return self.mlp(observation).unflatten(-1, (self.n_actions, self.n_quantiles))
+    def _hidden(
+        self, observation: torch.Tensor, params: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Size]:
+        """Last hidden layer, agent-major ``(A, B', H)`` with ``B' = prod(*B)``, and ``*B``."""
+        batch_shape = observation.shape[:-2]
+        x = observation.reshape(-1, self.n_agents, self.obs_dim).transpose(0, 1)
+        for kind, item in self._body_plan:
+            if kind == "linear":
+                layer = params[item]
+                x = torch.baddbmm(layer["bias"].unsqueeze(1), x, layer["weight"].transpose(1, 2))
+            else:
+                x = item(x)
+        return x, batch_shape
+
+    def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``."""
+        layer = params[self._head_key]
+        weight = layer["weight"].unflatten(1, (self.n_actions, self.n_quantiles))
+        bias = layer["bias"].unflatten(1, (self.n_actions, self.n_quantiles))
+        return weight, bias
+
+    def _to_batch_major(self, x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
+        """``(A, B', *F)`` -> ``(*B, A, *F)``."""
+        return x.transpose(0, 1).reshape(*batch_shape, self.n_agents, *x.shape[2:])
+
+    def _to_agent_major(self, x: torch.Tensor, n_trailing: int) -> torch.Tensor:
+        """``(*B, A, *F)`` (``len(F) = n_trailing``) -> ``(A, B', *F)``."""
+        trailing = x.shape[x.ndim - n_trailing :]
+        return x.reshape(-1, self.n_agents, *trailing).transpose(0, 1)
+
+    def forward(
+        self, observation: torch.Tensor, params: TensorDictBase | None = None
+    ) -> torch.Tensor:
+        """``(*B, A, obs_dim)`` -> ``(*B, A, U, N)`` quantile values.
+
+        ``params``: the stacked per-agent MLP parameters (``self.mlp.params``'s layout, e.g. a
+        target copy); the module's own when ``None``. The same holds for the methods below.
+        """
+        params = self.mlp.params if params is None else params
+        hidden, batch_shape = self._hidden(observation, params)
+        layer = params[self._head_key]
+        out = torch.baddbmm(layer["bias"].unsqueeze(1), hidden, layer["weight"].transpose(1, 2))
+        return self._to_batch_major(out, batch_shape).unflatten(
+            -1, (self.n_actions, self.n_quantiles)
+        )
+
+    def chosen_quantiles(
+        self,
+        observation: torch.Tensor,
+        action: torch.Tensor,
+        params: TensorDictBase | None = None,
+    ) -> torch.Tensor:
+        """``Z_m(o_m, a_m, tau_i)`` of the given actions ``(*B, A)``: ``(*B, A, obs_dim)`` -> ``(*B, A, N)``.
+
+        Equals gathering ``self(observation)`` at ``action``, at ``1 / U`` of the head's cost.
+        """
+        params = self.mlp.params if params is None else params
+        hidden, batch_shape = self._hidden(observation, params)
+        weight, bias = self._head(params)
+        quantiles = _GatheredHead.apply(hidden, weight, bias, self._to_agent_major(action, 0))
+        return self._to_batch_major(quantiles, batch_shape)
+
+    def action_means(
+        self, observation: torch.Tensor, params: TensorDictBase | None = None
+    ) -> torch.Tensor:
+        """``M(o_m, a)`` for every action: ``(*B, A, obs_dim)`` -> ``(*B, A, U)`` (unmasked).
+
+        The head is linear, so the mean over quantiles is the head with its weights averaged
+        over the quantiles: ``U`` outputs instead of ``U * N``.
+        """
+        params = self.mlp.params if params is None else params
+        hidden, batch_shape = self._hidden(observation, params)
+        return self._to_batch_major(self._means(hidden, params), batch_shape)
+
+    def _means(self, hidden: torch.Tensor, params: TensorDictBase) -> torch.Tensor:
+        """``(A, B', H)`` -> ``M`` ``(A, B', U)``."""
+        weight, bias = self._head(params)
+        return torch.baddbmm(bias.mean(-1).unsqueeze(1), hidden, weight.mean(-2).transpose(1, 2))
+
+    def greedy_quantiles(
+        self,
+        observation: torch.Tensor,
+        action_mask: torch.Tensor | None = None,
+        params: TensorDictBase | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Greedy allowed action ``argmax_a M(o_m, a)`` and its quantiles, from one body pass.
+
+        Args:
+            observation: ``(*B, A, obs_dim)``.
+            action_mask: bool ``(*B, A, U)``, True = allowed; all allowed when ``None``.
+            params: as in :meth:`forward`.
+
+        Returns:
+            ``action`` ``(*B, A)`` int64 and its quantiles ``(*B, A, N)``.
+        """
+        params = self.mlp.params if params is None else params
+        hidden, batch_shape = self._hidden(observation, params)
+        means = self._means(hidden, params)  # (A, B', U)
+        if action_mask is not None:
+            mask = self._to_agent_major(action_mask, 1)
+            means = torch.where(mask, means, torch.finfo(means.dtype).min)
+        action = means.argmax(-1)  # (A, B')
+        weight, bias = self._head(params)
+        quantiles = _GatheredHead.apply(hidden, weight, bias, action)
+        return (
+            self._to_batch_major(action, batch_shape),
+            self._to_batch_major(quantiles, batch_shape),
+        )
 
 
 class MaskedQuantileMean(nn.Module):

@@ -143,7 +143,7 @@ def make_zd_mixer_module(
     global_quantiles_key: NestedKey = "chosen_action_quantiles",
     device: torch.device | str | None = None,
 ) -> TensorDictModule:
-    """:class:`ZDMixer` as a TensorDictModule with the keys :class:`~uavtrack_rl.objectives.ZDRLLoss` reads.
+    """:class:`ZDMixer` wrapped with the keys :class:`~uavtrack_rl.objectives.ZDRLLoss` reads.
 
     Reads ``chosen_action_quantiles_key`` ``(*B, A, N)`` (and ``state_key`` for ``"qmix"``),
     writes ``global_quantiles_key`` ``(*B, N)``.

@@ -9,12 +9,15 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
+from torch.nn import functional as F
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import ValueEstimatorBase
+
+from uavtrack_rl.modules.quantile import QuantileAgentNet
 
 __all__ = ["ZDRLLoss", "quantile_fractions", "quantile_huber_loss", "TAU_GRIDS"]
 
@@ -67,10 +70,10 @@ def quantile_huber_loss(
         eta: Huber threshold (paper's eta).
         reduction: ``"mean"`` (over the batch, a scalar), ``"sum"`` or ``"none"`` (``(*B,)``).
     """
-    u = target.unsqueeze(-2) - pred.unsqueeze(-1)  # u_ij, (*B, N, N')
-    abs_u = u.abs()
-    huber = torch.where(abs_u <= eta, 0.5 * u.square(), eta * (abs_u - 0.5 * eta))
-    weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(u.dtype)).abs()
+    pred_i = pred.unsqueeze(-1).expand(*pred.shape, target.shape[-1])  # (*B, N, N')
+    target_j = target.unsqueeze(-2).expand_as(pred_i)
+    huber = F.huber_loss(pred_i, target_j, reduction="none", delta=eta)  # G_eta(u_ij)
+    weight = (taus.unsqueeze(-1) - (target_j < pred_i).to(pred.dtype)).abs()  # 1{u_ij < 0}: no grad
     per_sample = (weight * huber).mean(-1).sum(-1) / eta  # sum_i mean_j, (*B,)
     if reduction == "none":
         return per_sample
@@ -79,6 +82,35 @@ def quantile_huber_loss(
     if reduction == "mean":
         return per_sample.mean()
     raise ValueError(f"reduction={reduction!r}; allowed: 'mean', 'sum', 'none'.")
+
+
+def _find_quantile_head(
+    network: TensorDictModuleBase, quantiles_key: NestedKey
+) -> TensorDictModule | None:
+    """The :class:`QuantileAgentNet` module that alone produces ``quantiles_key``, if any.
+
+    It must be the network's first module (so it reads raw tensordict entries) and no later
+    module may overwrite ``quantiles_key``; then the loss may call its cheaper heads directly.
+    """
+    first = network
+    while isinstance(first, TensorDictSequential):
+        first = first.module[0]
+    if not (
+        isinstance(first, TensorDictModule)
+        and isinstance(first.module, QuantileAgentNet)
+        and len(first.in_keys) == 1
+        and list(first.out_keys) == [quantiles_key]
+    ):
+        return None
+    for module in network.modules():
+        if (
+            module is not first
+            and isinstance(module, TensorDictModuleBase)
+            and not isinstance(module, TensorDictSequential)
+            and quantiles_key in module.out_keys
+        ):
+            return None
+    return first
 
 
 class ZDRLLoss(LossModule):
@@ -90,7 +122,8 @@ class ZDRLLoss(LossModule):
 
     .. math::
 
-        Z_T(o, a, \tau_i) = \sum_m M_m(o_m, a_m) + \sum_m \big(Z_m(o_m, a_m, \tau_i) - M_m(o_m, a_m)\big),
+        Z_T(o, a, \tau_i) = \sum_m M_m(o_m, a_m)
+            + \sum_m \big(Z_m(o_m, a_m, \tau_i) - M_m(o_m, a_m)\big),
         \qquad M_m = \tfrac1N \textstyle\sum_i Z_m(o_m, a_m, \tau_i).
 
     The target uses the greedy next joint action over *allowed* actions,
@@ -129,6 +162,13 @@ class ZDRLLoss(LossModule):
         reduction (str): ``"mean"`` (default), ``"sum"`` or ``"none"`` over the batch.
         use_prioritized_weights (str or bool): weight samples by ``priority_weight`` when present
             (``"auto"``, as TorchRL's DQN losses).
+        fast_head (bool, optional): when ``local_value_network`` starts with a
+            :class:`~uavtrack_rl.modules.QuantileAgentNet` (as ``make_zdrl_actor`` builds it), the
+            online pass evaluates only the taken action's ``N`` head rows and the target pass the
+            quantile-averaged head for the argmax plus ``a'``'s ``N`` rows, instead of the full
+            ``U x N`` head: the same numbers (up to float rounding) at a fraction of the cost.
+            ``None`` (default): use it when possible; ``True``: require it; ``False``: always
+            evaluate ``local_value_network`` and gather.
 
     Writes ``td_error`` (the per-sample loss, detached, ``(*B, 1)``) into the input, for a
     prioritized sampler.
@@ -136,7 +176,8 @@ class ZDRLLoss(LossModule):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from uavtrack_rl.modules import make_agents_action_spec, make_zdrl_actor, make_zd_mixer_module
+        >>> from uavtrack_rl.modules import (
+        ...     make_agents_action_spec, make_zdrl_actor, make_zd_mixer_module)
         >>> from uavtrack_rl.objectives import ZDRLLoss
         >>> B, A, U, N, obs_dim = 32, 5, 100, 8, 6
         >>> actor = make_zdrl_actor(obs_dim, A, U, N, make_agents_action_spec(A, U))
@@ -161,8 +202,8 @@ class ZDRLLoss(LossModule):
     class _AcceptedKeys:
         """Maintains default values for all configurable tensordict keys.
 
-        This class defines which tensordict keys can be set using '.set_keys(key_name=key_value)' and their
-        default values.
+        This class defines which tensordict keys can be set using '.set_keys(key_name=key_value)'
+        and their default values.
 
         Attributes:
             action_quantiles (NestedKey): where the local value network writes the per-agent
@@ -224,6 +265,7 @@ class ZDRLLoss(LossModule):
         double_q: bool = False,
         reduction: str = "mean",
         use_prioritized_weights: str | bool = "auto",
+        fast_head: bool | None = None,
     ) -> None:
         super().__init__()
         self._in_keys = None
@@ -259,9 +301,41 @@ class ZDRLLoss(LossModule):
         self.double_q = double_q
         self.reduction = reduction
         self.use_prioritized_weights = use_prioritized_weights
+        self.fast_head = fast_head
+        self._set_quantile_head()
+
+    def _set_quantile_head(self) -> None:
+        head = None
+        if self.fast_head is not False:
+            module = _find_quantile_head(self.local_value_network, self.tensor_keys.action_quantiles)
+            if module is not None:
+                name = next(
+                    name
+                    for name, sub in self.local_value_network.named_modules()
+                    if sub is module.module
+                )
+                # where the QuantileAgentNet's stacked MLP parameters sit in the functional params
+                params_key = (*name.split("."), "mlp", "params") if name else ("mlp", "params")
+                head = (module.module, _as_tuple(module.in_keys[0]), params_key)
+            elif self.fast_head:
+                raise ValueError(
+                    "fast_head=True needs a local_value_network whose first module is a "
+                    "TensorDictModule(QuantileAgentNet) writing "
+                    f"{self.tensor_keys.action_quantiles!r} (see make_zdrl_actor)."
+                )
+        # kept out of the module tree: its parameters are the local value network's
+        self.__dict__["_quantile_head"] = head
+        mixer = self.mixer_network
+        self.__dict__["_mixer_direct"] = (
+            type(mixer) is TensorDictModule
+            and getattr(mixer, "_kwargs", None) is None
+            and getattr(mixer, "method", None) is None
+            and len(mixer.out_keys) == 1
+        )
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         # the one-step target is built in forward; no value estimator to forward keys to
+        self._set_quantile_head()
         self._set_in_keys()
 
     def _set_in_keys(self):
@@ -273,7 +347,7 @@ class ZDRLLoss(LossModule):
             ("next", self.tensor_keys.done),
             ("next", self.tensor_keys.terminated),
             *value_keys,
-            *[("next", key) for key in value_keys],
+            *[("next", *_as_tuple(key)) for key in value_keys],
         ]
         self._in_keys = list(dict.fromkeys(keys))
 
@@ -296,42 +370,91 @@ class ZDRLLoss(LossModule):
             )
         self.value_type = value_type
 
-    def _chosen_quantiles(self, action_quantiles: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def _gather_actions(self, action_quantiles: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``(*B, A, U, N)`` gathered at ``action`` ``(*B, A)`` -> ``(*B, A, N)``."""
         index = action.unsqueeze(-1).unsqueeze(-1).expand(*action.shape, 1, self.n_quantiles)
         return action_quantiles.gather(-2, index).squeeze(-2)
 
-    def _greedy_action(self, action_quantiles: torch.Tensor, action_mask: torch.Tensor | None):
-        """``a'_m = argmax`` over allowed actions of ``M_m(o'_m, a)``; ``(*B, A, U, N)`` -> ``(*B, A)``."""
-        mean = action_quantiles.mean(-1)
+    @staticmethod
+    def _masked_argmax(action_value: torch.Tensor, action_mask: torch.Tensor | None) -> torch.Tensor:
+        """``argmax`` over allowed actions: ``(*B, A, U)`` -> ``(*B, A)``."""
         if action_mask is not None:
-            mean = mean.masked_fill(~action_mask, torch.finfo(mean.dtype).min)
-        return mean.argmax(-1)
+            action_value = torch.where(action_mask, action_value, torch.finfo(action_value.dtype).min)
+        return action_value.argmax(-1)
 
-    @torch.no_grad()
-    def _target_quantiles(self, next_td: TensorDictBase) -> torch.Tensor:
-        """``Z_T^-(o', a', tau_j)`` ``(*B, N)`` from the target networks (no gradient)."""
+    def _agent_quantiles_fast(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Chosen quantiles ``Z_m(o, a)`` and target ``Z_m^-(o', a')``, both ``(*B, A, N)``.
+
+        Calls the :class:`QuantileAgentNet` heads with the functional parameters directly:
+        the taken action's rows online, the quantile-averaged head for ``a'``.
+        """
+        net, observation_key, params_key = self._quantile_head
+        params = self.local_value_network_params.get(params_key)
+        action = tensordict.get(self.tensor_keys.action)
+        chosen = net.chosen_quantiles(tensordict.get(observation_key), action, params)
+        with torch.no_grad():
+            next_observation = tensordict.get(("next", *observation_key))
+            next_mask = tensordict.get(("next", *_as_tuple(self.tensor_keys.action_mask)), None)
+            target_params = self.target_local_value_network_params.get(params_key)
+            if self.double_q:  # the online network picks a', the target network evaluates it
+                next_action = self._masked_argmax(net.action_means(next_observation, params), next_mask)
+                next_chosen = net.chosen_quantiles(next_observation, next_action, target_params)
+            else:
+                next_chosen = net.greedy_quantiles(next_observation, next_mask, target_params)[1]
+        return chosen, next_chosen
+
+    def _agent_quantiles_generic(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """As :meth:`_agent_quantiles_fast`, from the full ``(*B, A, U, N)`` output of the network."""
         keys = self.tensor_keys
-        action_mask = next_td.get(keys.action_mask, None)
-        if self.double_q:
-            with self.local_value_network_params.data.to_module(
+        td = tensordict.clone(False)  # new tensordict nodes, same tensors: outputs stay local
+        with self.local_value_network_params.to_module(
+            self.local_value_network, preserve_module_state=False
+        ):
+            self.local_value_network(td)
+        chosen = self._gather_actions(td.get(keys.action_quantiles), td.get(keys.action))
+        next_td = td.get("next")
+        next_mask = next_td.get(keys.action_mask, None)
+        with torch.no_grad():
+            if self.double_q:
+                with self.local_value_network_params.to_module(
+                    self.local_value_network, preserve_module_state=False
+                ):
+                    self.local_value_network(next_td)
+                next_mean = next_td.get(keys.action_quantiles).mean(-1)
+                next_action = self._masked_argmax(next_mean, next_mask)
+            with self.target_local_value_network_params.to_module(
                 self.local_value_network, preserve_module_state=False
             ):
                 self.local_value_network(next_td)
-            next_action = self._greedy_action(next_td.get(keys.action_quantiles), action_mask)
-        with self.target_local_value_network_params.to_module(
-            self.local_value_network, preserve_module_state=False
-        ):
-            self.local_value_network(next_td)
-        next_quantiles = next_td.get(keys.action_quantiles)  # (*B, A, U, N)
-        if not self.double_q:
-            next_action = self._greedy_action(next_quantiles, action_mask)
-        next_td.set(keys.chosen_action_quantiles, self._chosen_quantiles(next_quantiles, next_action))
-        with self.target_mixer_network_params.to_module(
-            self.mixer_network, preserve_module_state=False
-        ):
-            self.mixer_network(next_td)
-        return next_td.get(keys.global_quantiles)
+            next_quantiles = next_td.get(keys.action_quantiles)
+            if not self.double_q:
+                next_action = self._masked_argmax(next_quantiles.mean(-1), next_mask)
+            next_chosen = self._gather_actions(next_quantiles, next_action)
+        return chosen, next_chosen
+
+    def _mix(self, source: TensorDictBase, chosen: torch.Tensor, *, target: bool) -> torch.Tensor:
+        """Eq. 17 through the (online or target) mixer: ``(*B, A, N)`` -> ``Z_T`` ``(*B, N)``.
+
+        ``source`` provides the mixer's other inputs (e.g. ``state``) and is not written to.
+        """
+        params = self.target_mixer_network_params if target else self.mixer_network_params
+        if params.is_empty():  # e.g. the paper's sum mixer: nothing to swap in
+            return self._call_mixer(source, chosen)
+        with params.to_module(self.mixer_network, preserve_module_state=False):
+            return self._call_mixer(source, chosen)
+
+    def _call_mixer(self, source: TensorDictBase, chosen: torch.Tensor) -> torch.Tensor:
+        keys = self.tensor_keys
+        mixer = self.mixer_network
+        if self._mixer_direct:  # a plain TensorDictModule: call its module on the tensors
+            inputs = [
+                chosen if key == keys.chosen_action_quantiles else source.get(key)
+                for key in mixer.in_keys
+            ]
+            return mixer.module(*inputs)
+        td = source.clone(False)
+        td.set(keys.chosen_action_quantiles, chosen)
+        return mixer(td).get(keys.global_quantiles)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Computes the ZD-RL loss on a batch of joint transitions; writes ``td_error``.
@@ -345,32 +468,22 @@ class ZDRLLoss(LossModule):
             ``TensorDict(loss=<scalar>)``.
         """
         keys = self.tensor_keys
-        td = tensordict.clone(False)  # new tensordict nodes, same tensors: outputs stay local
+        if self._quantile_head is not None:
+            chosen, next_chosen = self._agent_quantiles_fast(tensordict)
+        else:
+            chosen, next_chosen = self._agent_quantiles_generic(tensordict)
 
-        # Z_T(o, a, tau_i): online networks, chosen actions (eq. 17)
-        with self.local_value_network_params.to_module(
-            self.local_value_network, preserve_module_state=False
-        ):
-            self.local_value_network(td)
-        td.set(
-            keys.chosen_action_quantiles,
-            self._chosen_quantiles(td.get(keys.action_quantiles), td.get(keys.action)),
-        )
-        with self.mixer_network_params.to_module(self.mixer_network, preserve_module_state=False):
-            self.mixer_network(td)
-        pred = td.get(keys.global_quantiles)  # (*B, N)
+        pred = self._mix(tensordict, chosen, target=False)  # Z_T(o, a, tau_i), (*B, N), eq. 17
+        with torch.no_grad():  # y_j = R + gamma (1 - terminated) Z_T^-(o', a', tau_j)
+            next_td = tensordict.get("next")
+            next_global = self._mix(next_td, next_chosen, target=True)
+            reward = next_td.get(keys.reward)  # (*B, 1)
+            terminated = next_td.get(keys.terminated, None)
+            if terminated is None:
+                terminated = next_td.get(keys.done)
+            target = reward + self.gamma * (~terminated).to(reward.dtype) * next_global
 
-        # y_j = R + gamma (1 - terminated) Z_T^-(o', a', tau_j), no gradient
-        next_td = td.get("next")
-        reward = next_td.get(keys.reward)  # (*B, 1)
-        terminated = next_td.get(keys.terminated, None)
-        if terminated is None:
-            terminated = next_td.get(keys.done)
-        not_terminated = (~terminated).to(reward.dtype)
-        target = reward + self.gamma * not_terminated * self._target_quantiles(next_td)
-
-        # eq. 18
-        loss = quantile_huber_loss(pred, target, self.taus, self.huber_eta, reduction="none")
+        loss = quantile_huber_loss(pred, target, self.taus, self.huber_eta, reduction="none")  # eq. 18
         tensordict.set(keys.priority, loss.detach().unsqueeze(-1), inplace=True)
         weights = None
         if self.use_prioritized_weights in (True, "auto"):
@@ -386,3 +499,7 @@ class ZDRLLoss(LossModule):
             "target_mixer_network_params",
         )
         return td_out
+
+
+def _as_tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)

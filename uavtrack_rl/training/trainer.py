@@ -190,9 +190,10 @@ class Trainer:
                                         sampler=RandomSampler(), batch_size=t.batch_size)
         if getattr(self, "_resumed_buffer", None) is not None:
             buffer.extend(self._resumed_buffer)
-        remaining = t.total_frames - self.counters["frames"]
+        # Whole batches only, so the frame counter ends exactly at a multiple of frames_per_batch.
+        remaining = (t.total_frames - self.counters["frames"]) // t.frames_per_batch * t.frames_per_batch
         collector = None
-        if remaining >= t.frames_per_batch:
+        if remaining > 0:
             collector = Collector(self.env, self.algo.exploration_policy, frames_per_batch=t.frames_per_batch,
                                   total_frames=remaining, auto_register_policy_transforms=False,
                                   device=self.env.device)
