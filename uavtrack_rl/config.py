@@ -191,6 +191,7 @@ class ChannelConfig:
 ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random")
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
+TD_LOSSES = ("smooth_l1", "l2", "l1")
 
 
 @dataclass
@@ -207,6 +208,7 @@ class AlgoConfig:
     huber_eta: float = 1.0  # [D]
     mean_mixer: str = "sum"  # ZD-RL: sum (eq. 17) | qmix (DMIX extension)
     mixing_embed_dim: int = 32  # QMIX
+    td_loss: str = "smooth_l1"  # [D] VDN / QMIX / IDQN regression loss: smooth_l1 (Huber, as DQN) | l2 | l1
     double_q: bool = False  # [D] target argmax with the target network (False) or online (True)
     target_update_episodes: int = 200  # Table III: hard update every 200 finished episodes
     soft_update_tau: Optional[float] = None  # set to use SoftUpdate(tau) every gradient step
@@ -340,6 +342,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
     _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
     _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")
+    _check(a.td_loss in TD_LOSSES, "algo.td_loss", a.td_loss, f"must be one of {list(TD_LOSSES)}")
     _check(a.target_update_episodes >= 1, "algo.target_update_episodes", a.target_update_episodes, "must be >= 1")
     _check(a.soft_update_tau is None or 0 < a.soft_update_tau <= 1, "algo.soft_update_tau",
            a.soft_update_tau, "must lie in (0, 1] or be null")

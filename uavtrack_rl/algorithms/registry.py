@@ -99,7 +99,8 @@ def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) 
             QMixer(state_shape=(env.n_agents * env.obs_dim,), mixing_embed_dim=cfg.mixing_embed_dim,
                    n_agents=env.n_agents, device=env.device),
             in_keys=[CHOSEN_VALUE, "state"], out_keys=["chosen_action_value"])
-    loss = QMixerLoss(policy, mixer, delay_value=True, action_space=env.full_action_spec[ACTION])
+    loss = QMixerLoss(policy, mixer, loss_function=cfg.td_loss, delay_value=True,
+                      action_space=env.full_action_spec[ACTION])
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
     return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode)
@@ -117,7 +118,8 @@ def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
 def build_idqn(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     """Independent DQN: TorchRL ``DQNLoss`` on the per-agent keys, no mixer."""
     policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
-    loss = DQNLoss(policy, delay_value=True, double_dqn=cfg.double_q, action_space=env.full_action_spec[ACTION])
+    loss = DQNLoss(policy, loss_function=cfg.td_loss, delay_value=True, double_dqn=cfg.double_q,
+                   action_space=env.full_action_spec[ACTION])
     loss.set_keys(action_value=ACTION_VALUE, value=CHOSEN_VALUE, action=ACTION, reward=(GROUP, "reward"),
                   done=(GROUP, "done"), terminated=(GROUP, "terminated"))
     loss.make_value_estimator(gamma=cfg.gamma)
