@@ -114,3 +114,17 @@ def test_killed_run_resumes_with_continuous_counters(tmp_path):
     assert results["iterations"] == 2 * 20  # updates_per_batch x batches, none lost or repeated
     frames = [h["frames"] for h in results["history"]]
     assert frames == sorted(frames) and frames[-1] == 9600
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_multirun_sweep(launcher, tmp_path):
+    args = [sys.executable, str(ROOT / "train.py"), "-m", "algo=zdrl,vdn", "seed=0,1", "preset=smoke",
+            "train.total_frames=480", f"hydra.sweep.dir={tmp_path}", f"hydra/launcher={launcher}"]
+    if launcher == "joblib":
+        args.append("hydra.launcher.n_jobs=2")
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    runs = sorted(tmp_path.glob("*/results.json"))
+    assert len(runs) == 4
+    combos = {(json.loads(p.read_text())["algo"], json.loads(p.read_text())["seed"]) for p in runs}
+    assert combos == {("zdrl", 0), ("zdrl", 1), ("vdn", 0), ("vdn", 1)}
