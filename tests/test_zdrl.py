@@ -191,6 +191,21 @@ def test_quantile_net_matches_torchrl_multiagent_mlp_and_cheap_heads():
     torch.testing.assert_close(net.action_means(obs), full.mean(-1))
 
 
+def test_gathered_head_gradient_is_exact():
+    """The chosen-action head (gather before the matmul, scatter-add backward) passes gradcheck."""
+    from uavtrack_rl.modules.quantile import _GatheredHead
+
+    torch.manual_seed(0)
+    n_agents, batch, n_actions, n_quantiles, n_hidden = 3, 7, 5, 4, 6
+    hidden = torch.randn(n_agents, batch, n_hidden, dtype=torch.double, requires_grad=True)
+    weight = torch.randn(n_agents, n_actions, n_quantiles, n_hidden, dtype=torch.double, requires_grad=True)
+    bias = torch.randn(n_agents, n_actions, n_quantiles, dtype=torch.double, requires_grad=True)
+    action = torch.randint(n_actions, (n_agents, batch))
+    assert torch.autograd.gradcheck(
+        lambda h, w, b: _GatheredHead.apply(h, w, b, action), (hidden, weight, bias)
+    )
+
+
 def test_quantile_net_agents_have_separate_weights():
     torch.manual_seed(0)
     net = QuantileAgentNet(OBS, A, U, N)

@@ -65,7 +65,7 @@ class _GatheredHead(torch.autograd.Function):
         hidden_shape, weight_shape, bias_shape = ctx.shapes
         n_rows, n_quantiles, n_hidden = chosen_weight.shape
         n_weight_rows = weight_shape[0] * weight_shape[1]
-        grad_rows = grad_out.reshape(n_rows, 1, n_quantiles)
+        grad_rows = grad_out.contiguous().view(n_rows, 1, n_quantiles)  # no stride-0 views in bmm
         grad_hidden = grad_weight = grad_bias = None
         if ctx.needs_input_grad[0]:
             grad_hidden = torch.bmm(grad_rows, chosen_weight).view(hidden_shape)
