@@ -19,7 +19,7 @@ from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from uavtrack_rl.config import ChannelConfig, EnvConfig, validate_env_config
-from uavtrack_rl.envs.placement import pairwise_distances, sample_start
+from uavtrack_rl.envs.placement import sample_start
 from uavtrack_rl.localization import crlb_rmse, tswls
 from uavtrack_rl.sim import (
     bs_link,
@@ -33,6 +33,12 @@ from uavtrack_rl.sim import (
 
 _DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
 _DB_TO_NEPER = math.log(10.0) / 10.0  # 10^(x/10) = exp(x * this)
+
+
+def _distance(a: Tensor, b: Tensor) -> Tensor:
+    """Euclidean distance over the last axis (``sqrt`` of a sum of squares: cheaper than ``norm`` here)."""
+    sq = (a - b).square()
+    return (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
 
 
 def _put(buffer: Tensor, idx: Tensor, value: Any) -> Tensor:
@@ -100,13 +106,18 @@ class UAVTrackingEnv(EnvBase):
         self._power_levels = torch.tensor(list(env_cfg.sensing.power_levels_w), **f)
         self._bs_position = torch.tensor(list(env_cfg.bs_position_m), **f)
         self.n_moves = len(kin.yaw_grid_deg) * len(kin.pitch_grid_deg)
+        # Speed and flight energy depend on the pitch alone (one commanded speed): tabulate them.
+        en = env_cfg.energy
+        commanded = torch.full_like(self._pitch_grid, kin.speed_mps)
+        self._speed_by_pitch = commanded if en.flight_cap_j is None else capped_speed(  # SPEC 8 [D]
+            commanded, self._pitch_grid, kin.dt_s, en.flight_cap_j, include_blade_profile=en.include_blade_profile)
+        self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
+                                                include_blade_profile=en.include_blade_profile)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
         mask = torch.zeros(self.n_agents, self.n_actions, dtype=torch.bool, device=self.device)
         mask[0] = True
         mask[1:, : self.n_moves] = True
-        self._action_mask = mask.expand(num_envs, -1, -1).contiguous()
-        self._triu = torch.triu(torch.ones(self.n_agents, self.n_agents, dtype=torch.bool,
-                                           device=self.device), diagonal=1)
+        self._action_mask = mask.expand(num_envs, -1, -1)  # a constant view, never written to
         self.obs_dim = 6 + 3 * env_cfg.obs.include_estimate + env_cfg.obs.include_time
         self._make_specs()
         # Per-scenario state buffers.
@@ -146,7 +157,7 @@ class UAVTrackingEnv(EnvBase):
         self.full_action_spec = Composite(
             agents=Composite(
                 action=Categorical(u, shape=(e, a), device=dev, dtype=torch.long,
-                                   mask=self._action_mask.clone()),
+                                   mask=self._action_mask.contiguous()),
                 shape=(e, a), device=dev),
             shape=(e,), device=dev)
         self.full_reward_spec = Composite(
@@ -185,13 +196,15 @@ class UAVTrackingEnv(EnvBase):
                           max_pitch_deg=t.max_pitch_deg, min_altitude_m=t.min_altitude_m, offset=offset)
         return make_trajectory(t.name, n, self.cfg.episode_slots, generator=self._rng, **params, **common)
 
-    def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor,
-                 previous: Tensor | None) -> Measurement:
-        """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB."""
+    def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
+                 target_distance: Tensor) -> Measurement:
+        """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB.
+
+        ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first).
+        """
         cfg, ch = self.cfg, self.channel_cfg
         active, passive = uav_pos[:, 0], uav_pos[:, 1:]
-        d0 = (target - active).norm(dim=-1)  # (n,)
-        dm = (passive - target.unsqueeze(1)).norm(dim=-1)  # (n, M)
+        d0, dm = target_distance[:, 0], target_distance[:, 1:]  # (n,), (n, M)
         noise, sensing = cfg.noise, cfg.sensing
         variance, snr_db = range_variance(  # SPEC 5
             noise.model, power_w, d0, dm, k_ref=noise.k_ref, p_ref_w=noise.p_ref_w,
@@ -219,7 +232,7 @@ class UAVTrackingEnv(EnvBase):
         estimate = sol.position
         if previous is not None:
             estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
-        error = (estimate - target).norm(dim=-1)
+        error = _distance(estimate, target)
         crlb = crlb_rmse(target, active, passive, variance)
         return Measurement(range_sums, estimate, error, crlb, snr_db, link.snr_db, outage,
                            sol.failed | too_few, tx_energy)
@@ -238,21 +251,21 @@ class UAVTrackingEnv(EnvBase):
             parts.append(frac.expand(-1, self.n_agents, 1))
         return torch.cat(parts, dim=-1)
 
-    def _violations(self, target: Tensor) -> Tensor:
+    def _violations(self, target_distance: Tensor) -> Tensor:
         """``(E,)`` number of violated distance constraints (6e-6f) this slot."""
-        c = self.cfg.constraints
-        d_target = (self._uav_pos - target.unsqueeze(1)).norm(dim=-1)
-        d_pair = pairwise_distances(self._uav_pos)[:, self._triu]
-        bad_target = (d_target < c.l_min_m) | (d_target > c.l_max_m)
-        bad_pair = (d_pair < c.l_min_m) | (d_pair > c.l_max_m)
-        return bad_target.sum(-1) + bad_pair.sum(-1)
+        c, pos = self.cfg.constraints, self._uav_pos
+        # All A(A-1)/2 pairs as A-1 shifted differences (cheaper than gathering pair indices).
+        sq = torch.cat([(pos[:, k:] - pos[:, :-k]).square() for k in range(1, self.n_agents)], dim=1)
+        d_pair = (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
+        d = torch.cat((target_distance, d_pair), dim=-1)
+        return ((d < c.l_min_m) | (d > c.l_max_m)).sum(-1)
 
     def _output(self, meas: Measurement, target: Tensor, violations: Tensor, altitude: Tensor,
                 flight_j: Tensor, reward: Tensor | None, terminated: Tensor) -> TensorDict:
         e, a = self.num_envs, self.n_agents
         obs = self._observation()
         truncated = (self._t >= self.cfg.episode_slots).unsqueeze(-1)
-        agents = {"observation": obs, "action_mask": self._action_mask.clone(),
+        agents = {"observation": obs, "action_mask": self._action_mask,
                   "flight_energy_j": flight_j.unsqueeze(-1)}
         out = {
             "state": obs.reshape(e, a * self.obs_dim),
@@ -286,7 +299,8 @@ class UAVTrackingEnv(EnvBase):
                 distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
                 min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
             # Slot 0 is sensed at full power so the BS has a first estimate (SPEC 6.4 fallback).
-            meas = self._measure(pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None)
+            meas = self._measure(pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None,
+                                 _distance(pos, path[:, :1]))
             # Out-of-place writes: tensors handed out by earlier steps must not change.
             self._target_path = _put(self._target_path, idx, path)
             self._uav_pos = _put(self._uav_pos, idx, pos)
@@ -299,7 +313,8 @@ class UAVTrackingEnv(EnvBase):
         target = self._current_target()
         zeros = torch.zeros(e, device=self.device, dtype=self.dtype)
         terminated = torch.zeros(e, 1, dtype=torch.bool, device=self.device)
-        return self._output(self._last, target, self._violations(target), zeros,
+        violations = self._violations(_distance(self._uav_pos, target.unsqueeze(1)))
+        return self._output(self._last, target, violations, zeros,
                             zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
 
     def _current_target(self) -> Tensor:
@@ -309,25 +324,22 @@ class UAVTrackingEnv(EnvBase):
         cfg, kin = self.cfg, self.cfg.kinematics
         action = tensordict.get(("agents", "action")).long()
         move = action % self.n_moves  # power is the slowest digit (SPEC 10)
+        pitch_idx = move % len(kin.pitch_grid_deg)
         yaw = self._yaw_grid[move // len(kin.pitch_grid_deg)]
-        pitch = self._pitch_grid[move % len(kin.pitch_grid_deg)]
+        pitch = self._pitch_grid[pitch_idx]
         power_w = self._power_levels[(action[:, 0] // self.n_moves).clamp_max(len(self._power_levels) - 1)]
-        speed = torch.full_like(yaw, kin.speed_mps)
-        en = cfg.energy
-        if en.flight_cap_j is not None:  # SPEC 8 [D]: fly the largest speed meeting the cap
-            speed = capped_speed(speed, pitch, kin.dt_s, en.flight_cap_j,
-                                 include_blade_profile=en.include_blade_profile)
-        flight_j = flight_energy(speed, pitch, kin.dt_s, include_blade_profile=en.include_blade_profile)
+        speed, flight_j = self._speed_by_pitch[pitch_idx], self._flight_j_by_pitch[pitch_idx]
         self._uav_pos, self._heading, clipped = step_uavs(  # eq. 1
             self._uav_pos, self._heading, yaw, pitch, speed, kin.dt_s, yaw_mode=kin.yaw_mode,
             z_min_m=kin.z_min_m)
         self._t = (self._t + 1).clamp_max(cfg.episode_slots)
         target = self._current_target()
-        meas = self._measure(self._uav_pos, target, power_w, self._estimate)
+        target_distance = _distance(self._uav_pos, target.unsqueeze(1))  # (E, A)
+        meas = self._measure(self._uav_pos, target, power_w, self._estimate, target_distance)
         self._estimate = meas.estimate
         self._range_sums = meas.range_sums
         self._last = meas
-        violations = self._violations(target)
+        violations = self._violations(target_distance)
         energy_violation = meas.transmit_energy > cfg.sensing.e_max_j  # (6a), never binds (SPEC 5)
         rw = cfg.reward
         reward = (-meas.error.clamp_max(rw.error_clip_m) - rw.violation_penalty * violations
