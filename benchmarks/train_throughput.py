@@ -28,7 +28,7 @@ def bench(method: str, updates: int, batch_size: int, num_envs: int, batches: in
     torch.manual_seed(0)
     env = make_env(cfg, num_envs=num_envs, seed=0)
     algo = build_algorithm(env, cfg.algo, total_frames=10**6)
-    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr)
+    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)  # as the trainer
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(), batch_size=batch_size)
     frames_per_batch = num_envs * 10
     collector = Collector(env, algo.exploration_policy, frames_per_batch=frames_per_batch,

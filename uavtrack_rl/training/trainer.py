@@ -74,7 +74,7 @@ class Trainer:
         self.update_time_s = 0.0
         self.optimizer = None
         if self.algo.trainable:
-            self.optimizer = torch.optim.Adam(self.algo.loss.parameters(), lr=self.cfg.algo.lr)
+            self.optimizer = torch.optim.Adam(self.algo.loss.parameters(), lr=self.cfg.algo.lr, fused=True)
         self._logger = None
         if resume:
             self.load_checkpoint()
