@@ -128,3 +128,26 @@ def test_multirun_sweep(launcher, tmp_path):
     assert len(runs) == 4
     combos = {(json.loads(p.read_text())["algo"], json.loads(p.read_text())["seed"]) for p in runs}
     assert combos == {("zdrl", 0), ("zdrl", 1), ("vdn", 0), ("vdn", 1)}
+
+
+def test_hard_target_update_lands_on_the_kth_finished_episode():
+    import torch
+
+    from uavtrack_rl.algorithms import build_algorithm
+    from uavtrack_rl.config import to_structured
+    from uavtrack_rl.envs import make_env
+
+    cfg = to_structured(compose_config(["algo=vdn", "algo.target_update_episodes=3"]))
+    env = make_env(cfg, num_envs=2)
+    algo = build_algorithm(env, cfg.algo, total_frames=100)
+    online = algo.loss.local_value_network_params
+    target = algo.loss.target_local_value_network_params
+    with torch.no_grad():
+        for p in online.values(True, True):
+            p.add_(1.0)
+    for _ in range(2):  # two finished episodes: no copy yet
+        algo.target_updater.step()
+        assert not torch.equal(next(iter(online.values(True, True))), next(iter(target.values(True, True))))
+    algo.target_updater.step()  # the third: copied
+    for p, q in zip(online.values(True, True), target.values(True, True)):
+        assert torch.equal(p, q)

@@ -78,7 +78,9 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
 def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:
     if cfg.soft_update_tau is not None:
         return SoftUpdate(loss, tau=cfg.soft_update_tau), False
-    return HardUpdate(loss, value_network_update_interval=cfg.target_update_episodes), True
+    # TorchRL's HardUpdate copies on the (interval + 1)-th step() call: ask for one less so the copy
+    # lands on every target_update_episodes-th finished episode.
+    return HardUpdate(loss, value_network_update_interval=cfg.target_update_episodes - 1), True
 
 
 def _require_no_double_q(cfg: AlgoConfig) -> None:
