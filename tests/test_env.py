@@ -198,3 +198,14 @@ def test_gymnasium_adapter_passes_env_checker():
         steps += 1
         done = terminated or truncated
     assert steps == 30 and math.isfinite(total) and info["error_m"].shape == (1,)
+
+
+def test_flight_energy_cap_slows_the_uavs():
+    """SPEC 8 [D]: under a 500 J cap a UAV flies the largest speed <= commanded that meets it."""
+    over = ["env.kinematics.speed_mps=40", "env.energy.include_blade_profile=true", "env.init.radius_m=3000"]
+    free = _env(16, over).rollout(3, break_when_any_done=False)
+    capped_env = _env(16, over + ["env.energy.flight_cap_j=500"])
+    capped = capped_env.rollout(3, break_when_any_done=False)
+    assert free["next", "agents", "flight_energy_j"].max() > 500.0  # 40 m/s costs 707 J and more
+    assert capped["next", "agents", "flight_energy_j"].max() <= 500.0 + 1e-3
+    assert (capped_env._speed_by_pitch < 40.0).all() and (capped_env._speed_by_pitch > 0).all()

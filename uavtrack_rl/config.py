@@ -115,6 +115,13 @@ class EnergyConfig:
 
     include_blade_profile: bool = False
     flight_cap_j: Optional[float] = None  # Fig. 11: 500
+    # Rotary-wing constants of Zeng, Xu, Zhang 2019 (SPEC 8).
+    induced_power_w: float = 88.63
+    hover_induced_velocity_mps: float = 4.03
+    parasite_coeff: float = 9.243e-3  # 0.5 d0 rho s A
+    weight_n: float = 20.0
+    blade_profile_power_w: float = 79.86
+    tip_speed_mps: float = 120.0
 
 
 @dataclass
@@ -309,6 +316,10 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
         _check(getattr(s, key) > 0, f"{p}.sensing.{key}", getattr(s, key), "must be > 0")
     for key in ("tx_power_w", "payload_bits", "deadline_s", "carrier_hz"):
         _check(getattr(env.link, key) > 0, f"{p}.link.{key}", getattr(env.link, key), "must be > 0")
+    for key in ("induced_power_w", "hover_induced_velocity_mps", "parasite_coeff", "blade_profile_power_w",
+                "tip_speed_mps"):
+        _check(getattr(env.energy, key) > 0, f"{p}.energy.{key}", getattr(env.energy, key), "must be > 0")
+    _check(env.energy.weight_n >= 0, f"{p}.energy.weight_n", env.energy.weight_n, "must be >= 0 N")
     cap = env.energy.flight_cap_j
     _check(cap is None or cap > 0, f"{p}.energy.flight_cap_j", cap, "must be > 0 J or null")
     c = env.constraints

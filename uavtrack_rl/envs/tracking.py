@@ -108,11 +108,15 @@ class UAVTrackingEnv(EnvBase):
         self.n_moves = len(kin.yaw_grid_deg) * len(kin.pitch_grid_deg)
         # Speed and flight energy depend on the pitch alone (one commanded speed): tabulate them.
         en = env_cfg.energy
+        consts = dict(induced_power_w=en.induced_power_w, hover_induced_velocity_mps=en.hover_induced_velocity_mps,
+                      parasite_coeff=en.parasite_coeff, weight_n=en.weight_n,
+                      blade_profile_power_w=en.blade_profile_power_w, tip_speed_mps=en.tip_speed_mps)
         commanded = torch.full_like(self._pitch_grid, kin.speed_mps)
         self._speed_by_pitch = commanded if en.flight_cap_j is None else capped_speed(  # SPEC 8 [D]
-            commanded, self._pitch_grid, kin.dt_s, en.flight_cap_j, include_blade_profile=en.include_blade_profile)
+            commanded, self._pitch_grid, kin.dt_s, en.flight_cap_j, include_blade_profile=en.include_blade_profile,
+            **consts)
         self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
-                                                include_blade_profile=en.include_blade_profile)
+                                                include_blade_profile=en.include_blade_profile, **consts)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
         mask = torch.zeros(self.n_agents, self.n_actions, dtype=torch.bool, device=self.device)
         mask[0] = True
