@@ -343,11 +343,10 @@ class UAVTrackingEnv(EnvBase):
         self._estimate = meas.estimate
         self._range_sums = meas.range_sums
         self._last = meas
-        violations = self._violations(target_distance)
-        energy_violation = meas.transmit_energy > cfg.sensing.e_max_j  # (6a), never binds (SPEC 5)
+        # (6e-6f) distance constraints plus (6a) E <= E_max (which never binds: SPEC 5).
+        violations = self._violations(target_distance) + (meas.transmit_energy > cfg.sensing.e_max_j)
         rw = cfg.reward
         reward = (-meas.error.clamp_max(rw.error_clip_m) - rw.violation_penalty * violations
                   - rw.energy_weight * meas.transmit_energy)  # SPEC 9
         terminated = (violations > 0) if rw.terminate_on_violation else torch.zeros_like(violations, dtype=torch.bool)
-        return self._output(meas, target, violations + energy_violation, clipped.sum(-1), flight_j, reward,
-                            terminated.unsqueeze(-1))
+        return self._output(meas, target, violations, clipped.sum(-1), flight_j, reward, terminated.unsqueeze(-1))
