@@ -151,3 +151,19 @@ def test_hard_target_update_lands_on_the_kth_finished_episode():
     algo.target_updater.step()  # the third: copied
     for p, q in zip(online.values(True, True), target.values(True, True)):
         assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["algo=zdrl", "algo.mean_mixer=qmix", "algo.tau_grid=midpoint"],
+    ["algo=zdrl", "algo.double_q=true", "algo.soft_update_tau=0.05"],
+    ["algo=idqn", "algo.double_q=true"],
+])
+def test_method_variants_train(overrides, tmp_path):
+    results = Trainer(compose_config(overrides + ["preset=smoke"]), tmp_path).train()
+    assert results["iterations"] == 4 and math.isfinite(results["eval"]["error_m"])
+
+
+def test_double_q_refused_where_the_library_loss_lacks_it(tmp_path):
+    with pytest.raises(ValueError) as err:
+        Trainer(compose_config(["algo=vdn", "algo.double_q=true", "preset=smoke"]), tmp_path)
+    assert "algo.double_q" in str(err.value)
