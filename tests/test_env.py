@@ -209,3 +209,12 @@ def test_flight_energy_cap_slows_the_uavs():
     assert free["next", "agents", "flight_energy_j"].max() > 500.0  # 40 m/s costs 707 J and more
     assert capped["next", "agents", "flight_energy_j"].max() <= 500.0 + 1e-3
     assert (capped_env._speed_by_pitch < 40.0).all() and (capped_env._speed_by_pitch > 0).all()
+
+
+def test_terminate_on_violation_ends_the_episode():
+    env = _env(8, ["env.reward.terminate_on_violation=true", "env.constraints.l_max_m=150"])
+    td = env.rollout(3, break_when_any_done=False)
+    first = td["next"][:, 0]
+    assert (first["violations"] > 0).all()  # UAVs start up to 1000 m apart: l_max = 150 m is violated
+    assert first["terminated"].all() and first["done"].all() and not first["truncated"].any()
+    assert torch.allclose(first["reward"], -first["error_m"].clamp_max(1000.0) - 100.0 * first["violations"])
