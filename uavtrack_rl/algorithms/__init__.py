@@ -1,6 +1,6 @@
 """Method registry: one builder per algorithm, and the scripted reference policies."""
 
-from uavtrack_rl.algorithms.registry import ALGORITHMS, Algorithm, build_algorithm, policy_for_env
+from uavtrack_rl.algorithms.registry import ALGORITHMS, Algorithm, build_algorithm
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 
-__all__ = ["ALGORITHMS", "Algorithm", "build_algorithm", "policy_for_env", "PursuitPolicy", "RandomPolicy"]
+__all__ = ["ALGORITHMS", "Algorithm", "build_algorithm", "PursuitPolicy", "RandomPolicy"]

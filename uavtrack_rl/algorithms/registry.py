@@ -170,13 +170,4 @@ def build_algorithm(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> 
     return ALGORITHMS[cfg.name](env, cfg, total_frames)
 
 
-def policy_for_env(algo: Algorithm, env: UAVTrackingEnv) -> Callable[[TensorDictBase], TensorDictBase]:
-    """The greedy policy, rebuilt for ``env`` where it is a scripted, env-shaped one."""
-    if algo.name == "pursuit":
-        return PursuitPolicy(env)
-    if algo.name == "random":
-        return RandomPolicy(env)
-    return algo.policy
-
-
-__all__ = ["Algorithm", "ALGORITHMS", "build_algorithm", "policy_for_env"]
+__all__ = ["Algorithm", "ALGORITHMS", "build_algorithm"]

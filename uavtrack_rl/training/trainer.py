@@ -19,7 +19,7 @@ import torch
 from omegaconf import OmegaConf
 from tqdm.auto import tqdm
 
-from uavtrack_rl.algorithms import Algorithm, build_algorithm, policy_for_env
+from uavtrack_rl.algorithms import Algorithm, build_algorithm
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import make_env
@@ -181,7 +181,9 @@ class Trainer:
         if not self.reference:
             self.reference_policies()
         if not self.algo.trainable:  # scripted: evaluation only
-            self.history.append({**self.counters, **self.evaluate(policy_for_env(self.algo, self.eval_env))})
+            # A scripted policy is shaped by its env: build it again on the evaluation env.
+            policy = build_algorithm(self.eval_env, self.cfg.algo, t.total_frames).policy
+            self.history.append({**self.counters, **self.evaluate(policy)})
             self.wall_time_s = time.perf_counter() - start
             return self.write_results()
         if not self.history:
