@@ -167,3 +167,17 @@ def test_double_q_refused_where_the_library_loss_lacks_it(tmp_path):
     with pytest.raises(ValueError) as err:
         Trainer(compose_config(["algo=vdn", "algo.double_q=true", "preset=smoke"]), tmp_path)
     assert "algo.double_q" in str(err.value)
+
+
+@pytest.mark.parametrize("preset", ["smoke", "quick", "paper", "ci_learn"])
+def test_every_preset_composes_and_validates(preset):
+    from uavtrack_rl.config import to_structured, validate_env_config, validate_train_config
+
+    cfg = to_structured(compose_config([f"preset={preset}"]))
+    validate_env_config(cfg.env, cfg.channel)
+    validate_train_config(cfg)
+    assert cfg.train.total_frames % cfg.train.frames_per_batch == 0  # whole batches, exact frame counts
+    if preset == "paper":  # Table III / IV scale
+        batches = cfg.train.total_frames // cfg.train.frames_per_batch
+        assert cfg.train.batch_size == 512 and cfg.train.buffer_size == 2000
+        assert batches * cfg.train.updates_per_batch >= 200_000  # about 2e5 iterations

@@ -3,7 +3,7 @@
 # cluster through a Hydra launcher.
 num_envs: 512
 train:
-  total_frames: 12000000
+  total_frames: 12003840  # 1563 batches x 128 updates = 200,064 iterations
   frames_per_batch: 7680
   updates_per_batch: 128
   batch_size: 512
