@@ -181,3 +181,16 @@ def test_every_preset_composes_and_validates(preset):
         batches = cfg.train.total_frames // cfg.train.frames_per_batch
         assert cfg.train.batch_size == 512 and cfg.train.buffer_size == 2000
         assert batches * cfg.train.updates_per_batch >= 200_000  # about 2e5 iterations
+
+
+def test_rows_with_nan_never_enter_the_buffer():
+    import torch
+    from tensordict import TensorDict
+
+    from uavtrack_rl.training.trainer import _finite
+
+    td = TensorDict({"state": torch.zeros(4, 3), "next": {"reward": torch.zeros(4, 1)},
+                     "agents": TensorDict({"observation": torch.zeros(4, 5, 6)}, [4, 5])}, [4])
+    td["next", "reward"][1] = float("nan")
+    td["agents", "observation"][2, 3, 0] = float("inf")
+    assert _finite(td).tolist() == [True, False, False, True]
