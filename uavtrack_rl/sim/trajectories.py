@@ -50,13 +50,12 @@ def _dtype(dtype: torch.dtype | None) -> torch.dtype:
     return torch.get_default_dtype() if dtype is None else dtype
 
 
-def _integrate(start: Tensor, steps: Tensor, offset: Tensor | None) -> Tensor:
-    """``(E, V+1, 3)`` positions: ``start (+ offset)`` then the cumulative sum of ``steps (E, V, 3)``."""
-    origin = start.expand(steps.shape[0], 3)
+def _place(relative: Tensor, start: Tensor, offset: Tensor | None, E: int) -> Tensor:
+    """``(E, V+1, 3)`` absolute positions: a path relative to its start, shifted to ``start (+ offset)``."""
+    origin = start.expand(E, 3)
     if offset is not None:
         origin = origin + offset
-    path = torch.cat((torch.zeros_like(steps[:, :1]), steps.cumsum(dim=1)), dim=1)
-    return path + origin.unsqueeze(1)
+    return relative + origin.unsqueeze(1)
 
 
 def _polyline(headings: Tensor, pitch: Tensor | float, step_m: float) -> Tensor:
@@ -71,13 +70,16 @@ def _polyline(headings: Tensor, pitch: Tensor | float, step_m: float) -> Tensor:
 
 
 def _rotate_z(path: Tensor, phase: Tensor) -> Tensor:
-    """Rotate ``(V+1, 3)`` relative positions about the vertical by ``phase (E,)`` -> ``(E, V+1, 3)``."""
+    """Rotate relative positions ``(V+1, 3)`` or ``(E, V+1, 3)`` about the vertical by ``phase (E,)``.
+
+    Returns ``(E, V+1, 3)``; a rotation keeps every step's length.
+    """
     cos_p, sin_p = torch.cos(phase).unsqueeze(-1), torch.sin(phase).unsqueeze(-1)
-    x, y = path[:, 0], path[:, 1]
-    out = path.new_empty((phase.shape[0], *path.shape))
+    x, y = path[..., 0], path[..., 1]
+    out = path.new_empty((phase.shape[0], *path.shape[-2:]))
     torch.sub(cos_p * x, sin_p * y, out=out[..., 0])
     torch.add(sin_p * x, cos_p * y, out=out[..., 1])
-    out[..., 2] = path[:, 2]
+    out[..., 2] = path[..., 2]
     return out
 
 
@@ -127,16 +129,8 @@ def line_trajectory(
     else:
         path = slot * (chord / torch.linalg.vector_norm(chord, dim=-1, keepdim=True) * (speed_mps * dt_s))
     if phase is not None:
-        path = _rotate_z_batched(path, phase.to(dtype))
-    origin = start.expand(E, 3) if offset is None else start + offset
-    return path + origin.unsqueeze(1)
-
-
-def _rotate_z_batched(path: Tensor, phase: Tensor) -> Tensor:
-    """Rotate ``(E, V+1, 3)`` relative positions about the vertical by ``phase (E,)``."""
-    cos_p, sin_p = torch.cos(phase).unsqueeze(-1), torch.sin(phase).unsqueeze(-1)
-    x, y = path[..., 0], path[..., 1]
-    return torch.stack((cos_p * x - sin_p * y, sin_p * x + cos_p * y, path[..., 2]), dim=-1)
+        path = _rotate_z(path, phase.to(dtype))
+    return _place(path, start, offset, E)
 
 
 def c_curve_trajectory(
@@ -226,10 +220,7 @@ def _curve(E: int, turns: Tensor, start_m: PointLike, speed_mps: float, climb_mp
                       speed_mps * dt_s)  # eq. 1
     relative = torch.cat((steps.new_zeros(1, 3), steps.cumsum(dim=0)), dim=0)
     path = relative.expand(E, -1, -1) if phase is None else _rotate_z(relative, phase.to(dtype))
-    origin = _point(start_m, device, dtype).expand(E, 3)
-    if offset is not None:
-        origin = origin + offset
-    return path + origin.unsqueeze(1)
+    return _place(path, _point(start_m, device, dtype), offset, E)
 
 
 def random_trajectory(
@@ -279,8 +270,8 @@ def random_trajectory(
     if phase is not None:
         headings = headings + phase.to(dtype).unsqueeze(-1)
     steps = _polyline(headings, math.radians(max_pitch_deg) * draws[1], speed_mps * dt_s)  # eq. 1
-    start = _point(start_m, device, dtype)
-    path = _integrate(start, steps, offset)
+    relative = torch.cat((torch.zeros_like(steps[:, :1]), steps.cumsum(dim=1)), dim=1)
+    path = _place(relative, _point(start_m, device, dtype), offset, E)
     if bool((path[:, :, 2] < min_altitude_m).any()):
         climb = steps[:, :, 2]
         z = path[:, 0, 2].clone()
