@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueModule
+from torchrl.modules import EGreedyModule, MultiAgentMLP
 from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
@@ -22,7 +22,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import make_zd_mixer_module, make_zdrl_actor
+from uavtrack_rl.modules import make_q_policies, make_zd_mixer_module, make_zdrl_actor
 from uavtrack_rl.objectives import ZDRLLoss
 
 GROUP = "agents"
@@ -58,21 +58,14 @@ def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAge
                          num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
 
 
-def _exploration(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> EGreedyModule:
-    return EGreedyModule(env.full_action_spec.clone(), eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
-                         annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
-                         action_key=ACTION, action_mask_key=MASK, device=env.device)
-
-
 def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
-    """Masked per-agent Q network + QValueModule (greedy) + EGreedyModule (exploration)."""
+    """Masked per-agent Q network, its greedy policy and its epsilon-greedy policy (and the EGreedyModule)."""
     net = TensorDictModule(_agent_mlp(env, cfg, env.n_actions), in_keys=[OBS], out_keys=[ACTION_VALUE])
-    qvalue = QValueModule(action_value_key=ACTION_VALUE, action_mask_key=MASK,
-                          out_keys=[ACTION, ACTION_VALUE, CHOSEN_VALUE], spec=env.full_action_spec,
-                          action_space="categorical")
-    policy = TensorDictSequential(net, qvalue)
-    explore = _exploration(env, cfg, total_frames)
-    return policy, TensorDictSequential(policy, explore), explore
+    policy, explore_policy = make_q_policies(
+        net, env.full_action_spec, eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
+        annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)), group=GROUP, action_mask_key=MASK,
+        device=env.device)
+    return policy, explore_policy, explore_policy[-1]
 
 
 def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:

@@ -5,6 +5,7 @@ from uavtrack_rl.modules.quantile import (
     QuantileAgentNet,
     ZDRLActor,
     make_agents_action_spec,
+    make_q_policies,
     make_zdrl_actor,
 )
 from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_module
@@ -16,6 +17,7 @@ __all__ = [
     "ZDMixer",
     "ZDRLActor",
     "make_agents_action_spec",
+    "make_q_policies",
     "make_zd_mixer_module",
     "make_zdrl_actor",
 ]

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, Composite
@@ -27,6 +27,7 @@ __all__ = [
     "MaskedQuantileMean",
     "ZDRLActor",
     "make_agents_action_spec",
+    "make_q_policies",
     "make_zdrl_actor",
 ]
 
@@ -345,6 +346,54 @@ def make_agents_action_spec(
     )
 
 
+def make_q_policies(
+    value_network: TensorDictModuleBase,
+    action_spec_composite: Composite,
+    *,
+    eps_init: float = 1.0,
+    eps_end: float = 0.05,
+    annealing_num_steps: int = 1000,
+    group: str = "agents",
+    action_mask_key: NestedKey | None = None,
+    device: torch.device | str | None = None,
+) -> tuple[TensorDictSequential, TensorDictSequential]:
+    """Greedy and epsilon-greedy policies over a value network writing ``(group, "action_value")``.
+
+    The greedy policy is ``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule`
+    (argmax over allowed actions, writes ``(group, "action")`` and ``(group, "chosen_action_value")``);
+    the exploration policy appends :class:`~torchrl.modules.EGreedyModule` (random draws among the
+    allowed actions, one coin per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
+    Shared by ZD-RL and the library baselines (VDN, QMIX, IDQN).
+    """
+    if action_mask_key is None:
+        action_mask_key = (group, "action_mask")
+    action_value_key, action_key = (group, "action_value"), (group, "action")
+    policy = TensorDictSequential(
+        value_network,
+        QValueModule(
+            action_value_key=action_value_key,
+            action_mask_key=action_mask_key,
+            out_keys=[action_key, action_value_key, (group, "chosen_action_value")],
+            spec=action_spec_composite,
+            action_space="categorical",
+        ),
+    )
+    exploration_policy = TensorDictSequential(
+        policy,
+        EGreedyModule(
+            # a private copy: EGreedyModule writes the current mask into its spec
+            spec=action_spec_composite.clone(),
+            eps_init=eps_init,
+            eps_end=eps_end,
+            annealing_num_steps=annealing_num_steps,
+            action_key=action_key,
+            action_mask_key=action_mask_key,
+            device=device,
+        ),
+    )
+    return policy, exploration_policy
+
+
 def make_zdrl_actor(
     obs_dim: int,
     n_agents: int,
@@ -431,27 +480,8 @@ def make_zdrl_actor(
             out_keys=[action_value_key],
         ),
     )
-    policy = TensorDictSequential(
-        value_network,
-        QValueModule(
-            action_value_key=action_value_key,
-            action_mask_key=action_mask_key,
-            out_keys=[action_key, action_value_key, (group, "chosen_action_value")],
-            spec=action_spec_composite,
-            action_space="categorical",
-        ),
-    )
-    exploration_policy = TensorDictSequential(
-        policy,
-        EGreedyModule(
-            # a private copy: EGreedyModule writes the current mask into its spec
-            spec=action_spec_composite.clone(),
-            eps_init=eps_init,
-            eps_end=eps_end,
-            annealing_num_steps=annealing_num_steps,
-            action_key=action_key,
-            action_mask_key=action_mask_key,
-            device=device,
-        ),
-    )
+    policy, exploration_policy = make_q_policies(
+        value_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
+        annealing_num_steps=annealing_num_steps, group=group, action_mask_key=action_mask_key,
+        device=device)
     return ZDRLActor(value_network, policy, exploration_policy)
