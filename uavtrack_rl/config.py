@@ -293,8 +293,8 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(k.yaw_mode in YAW_MODES, f"{p}.kinematics.yaw_mode", k.yaw_mode, f"must be one of {list(YAW_MODES)}")
     for key, grid in (("yaw_grid_deg", k.yaw_grid_deg), ("pitch_grid_deg", k.pitch_grid_deg)):
         _check(len(grid) >= 1, f"{p}.kinematics.{key}", list(grid), "must hold at least one angle")
-        _check(all(-90.0 < a < 90.0 for a in grid) or key == "yaw_grid_deg", f"{p}.kinematics.{key}",
-               list(grid), "pitch angles must lie in (-90, 90) deg")
+    _check(all(-90.0 < a < 90.0 for a in k.pitch_grid_deg), f"{p}.kinematics.pitch_grid_deg",
+           list(k.pitch_grid_deg), "pitch angles must lie in (-90, 90) deg")
     _check(k.z_min_m >= 0, f"{p}.kinematics.z_min_m", k.z_min_m, "must be >= 0 m")
     i = env.init
     _check(i.mode in INIT_MODES, f"{p}.init.mode", i.mode, f"must be one of {list(INIT_MODES)}")

@@ -54,7 +54,7 @@ class Trainer:
     history; ``resume=True`` continues from it with the same counters.
     """
 
-    def __init__(self, cfg: Any, run_dir: str | Path, resume: bool = False):
+    def __init__(self, cfg: Any, run_dir: str | Path, resume: bool | dict[str, Any] = False):
         self.cfg: RootConfig = to_structured(cfg)
         validate_env_config(self.cfg.env, self.cfg.channel)
         validate_train_config(self.cfg)
@@ -77,7 +77,7 @@ class Trainer:
             self.optimizer = torch.optim.Adam(self.algo.loss.parameters(), lr=self.cfg.algo.lr, fused=True)
         self._logger = None
         if resume:
-            self.load_checkpoint()
+            self.load_checkpoint(resume if isinstance(resume, dict) else None)
 
     # ------------------------------------------------------------ logging
     @property
@@ -114,11 +114,10 @@ class Trainer:
         torch.save(state, tmp)
         os.replace(tmp, self.run_dir / CHECKPOINT)  # atomic: a kill never leaves half a checkpoint
 
-    def load_checkpoint(self) -> dict[str, Any]:
-        path = self.run_dir / CHECKPOINT
-        if not path.exists():
-            raise FileNotFoundError(f"invalid config value resume={str(self.run_dir)!r}: no {CHECKPOINT} there")
-        state = torch.load(path, weights_only=False)
+    def load_checkpoint(self, state: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Restore from ``state`` (a loaded checkpoint) or from ``run_dir``'s checkpoint."""
+        if state is None:
+            state = read_checkpoint(self.run_dir)
         self.counters = state["counters"]
         self.history, self.reference = state["history"], state["reference"]
         self.wall_time_s, self.update_time_s = state["wall_time_s"], state["update_time_s"]
@@ -234,7 +233,7 @@ class Trainer:
                 if b % t.eval_every_batches == 0 or last:
                     last_eval = {**self.counters, **self.evaluate(self.algo.policy)}
                     self.history.append(last_eval)
-                if b % t.checkpoint_every_batches == 0 or last:
+                if b % t.checkpoint_every_batches == 0 and not last:  # the last one is saved below
                     self.save_checkpoint(buffer)
                 bar.update(n)
                 bar.set_postfix(it=self.counters["iterations"], err=f"{last_eval['error_m']:.1f}m")
@@ -279,16 +278,24 @@ def _flat_hparams(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
+    """The checkpoint of ``run_dir``; a missing one is a bad ``resume`` value."""
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        raise FileNotFoundError(f"invalid config value resume={str(run_dir)!r}: no {CHECKPOINT} there")
+    return torch.load(path, weights_only=False)
+
+
 def run(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
-    """Entry point of ``train.py``: a new run in ``run_dir``, or ``cfg.resume`` continued in place."""
-    resume = cfg.resume if hasattr(cfg, "resume") else None
-    if resume:
-        run_dir = Path(resume)
-        saved = OmegaConf.create(torch.load(run_dir / CHECKPOINT, weights_only=False)["config"]) \
-            if (run_dir / CHECKPOINT).exists() else cfg
-        saved.resume = str(run_dir)
-        cfg = saved
-    trainer = Trainer(cfg, run_dir, resume=bool(resume))
+    """Entry point of ``train.py``: a new run in ``run_dir``, or ``cfg.resume`` continued in place
+    with the configuration it was started with."""
+    state = None
+    if cfg.resume:
+        run_dir = Path(cfg.resume)
+        state = read_checkpoint(run_dir)
+        cfg = OmegaConf.create(state["config"])
+        cfg.resume = str(run_dir)
+    trainer = Trainer(cfg, run_dir, resume=state or False)
     if trainer.algo.trainable:
         trainer.logger.log_hparams(_flat_hparams(asdict(trainer.cfg)))
     results = trainer.train()
