@@ -19,7 +19,7 @@ from uavtrack_rl.envs import compose_config
 from uavtrack_rl.training import RESULTS, Trainer
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMING = {"wall_time_s", "time_per_iteration_s"}
+TIMING = {"wall_time_s", "time_per_iteration_s", "time_s"}
 
 
 def _walk_numbers(tree):
@@ -46,7 +46,8 @@ def test_every_method_trains_under_smoke(method, tmp_path):
     for ref in ("random", "pursuit"):
         assert math.isfinite(on_disk["reference"][ref]["error_m"])
     if method not in ("pursuit", "random"):
-        assert results["iterations"] == 4 and results["frames"] == 960
+        assert results["iterations"] == 2 * _iterations_per_batch(method, ["preset=smoke"])  # 2 batches
+        assert results["frames"] == 960
         assert (tmp_path / "checkpoint.pt").exists()
         assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").rglob("*"))
 
@@ -89,10 +90,20 @@ def test_invalid_value_fails_before_training(override, key, tmp_path):
     assert key in str(err.value)
 
 
-def test_killed_run_resumes_with_continuous_counters(tmp_path):
+def _iterations_per_batch(method: str, cfg_overrides: list[str]) -> int:
+    from uavtrack_rl.config import to_structured
+
+    cfg = to_structured(compose_config([f"algo={method}"] + cfg_overrides))
+    if cfg.algo.name in ("mappo", "ippo"):  # on-policy: epochs x minibatches per collected batch
+        return cfg.algo.ppo_epochs * cfg.algo.num_minibatches
+    return cfg.train.updates_per_batch
+
+
+@pytest.mark.parametrize("method", ["vdn", "mappo"])
+def test_killed_run_resumes_with_continuous_counters(method, tmp_path):
     run_dir = tmp_path / "run"
-    args = [sys.executable, str(ROOT / "train.py"), "algo=vdn", "preset=smoke", "train.total_frames=9600",
-            "train.eval_every_batches=5", f"hydra.run.dir={run_dir}"]
+    overrides = ["preset=smoke", "train.total_frames=9600", "train.eval_every_batches=5", "train.threads=1"]
+    args = [sys.executable, str(ROOT / "train.py"), f"algo={method}", *overrides, f"hydra.run.dir={run_dir}"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     ckpt = run_dir / "checkpoint.pt"
     deadline = time.time() + 120
@@ -104,16 +115,36 @@ def test_killed_run_resumes_with_continuous_counters(tmp_path):
     assert not (run_dir / RESULTS).exists(), "the run finished before it was killed; make it longer"
     import torch
 
-    saved = torch.load(ckpt, weights_only=False)["counters"]
+    saved = torch.load(ckpt, weights_only=True)["counters"]  # a checkpoint holds tensors and containers only
     assert saved["frames"] > 0
     resumed = subprocess.run([sys.executable, str(ROOT / "train.py"), f"resume={run_dir}"],
                              capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     results = json.loads((run_dir / RESULTS).read_text())
     assert results["frames"] == 9600 and results["batches"] == 20
-    assert results["iterations"] == 2 * 20  # updates_per_batch x batches, none lost or repeated
+    # every batch's updates exactly once: none lost or repeated across the kill
+    assert results["iterations"] == _iterations_per_batch(method, overrides) * 20
     frames = [h["frames"] for h in results["history"]]
     assert frames == sorted(frames) and frames[-1] == 9600
+
+
+def test_checkpoint_that_needs_unpickling_is_refused(tmp_path):
+    import torch
+
+    from uavtrack_rl.training.trainer import read_checkpoint
+
+    torch.save({"counters": {"frames": 1}, "payload": Path("not/a/tensor")}, tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError) as err:
+        read_checkpoint(tmp_path)
+    assert "resume=" in str(err.value) and "refuses" in str(err.value)
+
+
+def test_results_split_wall_time(tmp_path):
+    results = Trainer(compose_config(["algo=vdn", "preset=smoke"]), tmp_path).train()
+    parts = results["time_s"]
+    assert set(parts) == {"wall", "collect", "update", "eval"}
+    assert min(parts.values()) > 0
+    assert parts["collect"] + parts["update"] + parts["eval"] <= parts["wall"]
 
 
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
@@ -187,7 +218,7 @@ def test_rows_with_nan_never_enter_the_buffer():
     import torch
     from tensordict import TensorDict
 
-    from uavtrack_rl.training.trainer import _finite
+    from uavtrack_rl.training.loops import finite_rows as _finite
 
     td = TensorDict({"state": torch.zeros(4, 3), "next": {"reward": torch.zeros(4, 1)},
                      "agents": TensorDict({"observation": torch.zeros(4, 5, 6)}, [4, 5])}, [4])

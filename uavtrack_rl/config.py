@@ -195,7 +195,7 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
-ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random")
+ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "mappo", "ippo", "pursuit", "random")
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
@@ -223,6 +223,15 @@ class AlgoConfig:
     eps_start: float = 1.0  # [D] linear epsilon schedule
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
+    reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
+    # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
+    centralized_critic: bool = True  # MAPPO; false = IPPO
+    ppo_epochs: int = 4  # passes over each collected batch
+    num_minibatches: int = 4  # PPO gradient steps per epoch (each on frames_per_batch / this transitions)
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.01
+    critic_coef: float = 1.0
+    gae_lambda: float = 0.95
 
 
 @dataclass
@@ -361,6 +370,14 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(0 <= a.eps_end <= a.eps_start <= 1, "algo.eps_start/eps_end", (a.eps_start, a.eps_end),
            "must satisfy 0 <= eps_end <= eps_start <= 1")
     _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
+    _check(a.reward_scale > 0, "algo.reward_scale", a.reward_scale, "must be > 0 (a scale keeps the optimal policy)")
+    _check(a.ppo_epochs >= 1, "algo.ppo_epochs", a.ppo_epochs, "must be >= 1")
+    _check(1 <= a.num_minibatches <= t.frames_per_batch, "algo.num_minibatches", a.num_minibatches,
+           f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")
+    _check(0 < a.clip_epsilon < 1, "algo.clip_epsilon", a.clip_epsilon, "must lie in (0, 1)")
+    _check(a.entropy_coef >= 0, "algo.entropy_coef", a.entropy_coef, "must be >= 0")
+    _check(a.critic_coef > 0, "algo.critic_coef", a.critic_coef, "must be > 0")
+    _check(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must lie in [0, 1]")
     _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
     _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
            "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")

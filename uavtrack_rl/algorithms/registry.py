@@ -19,6 +19,7 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
 
+from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
@@ -45,6 +46,7 @@ class Algorithm:
     exploration: EGreedyModule | None = None
     per_episode_target_update: bool = True  # HardUpdate counts finished episodes
     prepare_batch: Callable[[TensorDictBase], TensorDictBase] | None = None
+    on_policy: bool = False  # trained by the on-policy loop (GAE + PPO epochs) instead of replay
 
     @property
     def trainable(self) -> bool:
@@ -102,7 +104,8 @@ def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) 
 
 
 def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
-    """Independent learners regress on ``("agents", "reward")``: give them per-agent done flags too."""
+    """Per-agent learners (IDQN, PPO's per-agent GAE) read ``("agents", "reward")``: give them
+    per-agent done and terminated flags too, ``(..., A, 1)``."""
     a = batch.get(("next", GROUP, "reward")).shape[-2]
     for key in ("done", "terminated"):
         flag = batch.get(("next", key))
@@ -138,6 +141,14 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
                      actor.exploration_policy[-1], per_episode)
 
 
+def build_ppo(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """MAPPO (centralised critic) or IPPO (``algo.centralized_critic=false``): masked actor, GAE, ClipPPOLoss."""
+    actor = make_masked_actor(env, cfg)
+    loss = make_ppo_loss(actor, make_critic(env, cfg), cfg)
+    # Greedy evaluation takes the masked distribution's mode (ExplorationType.DETERMINISTIC).
+    return Algorithm(cfg.name, actor, actor, loss, prepare_batch=_per_agent_done, on_policy=True)
+
+
 def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     return Algorithm("pursuit", PursuitPolicy(env))
 
@@ -151,6 +162,8 @@ ALGORITHMS: dict[str, Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]] = 
     "vdn": build_mixer_method,
     "qmix": build_mixer_method,
     "idqn": build_idqn,
+    "mappo": build_ppo,
+    "ippo": build_ppo,
     "pursuit": build_pursuit,
     "random": build_random,
 }

@@ -1,9 +1,10 @@
-"""One off-policy trainer for every value-based method (ALGORITHMS.md 3), plus scripted runs.
+"""The training protocol shared by every method (ALGORITHMS.md 3-4), plus scripted runs.
 
-Library pieces: TorchRL ``Collector`` over the vectorised env, ``TensorDictReplayBuffer`` with
-``LazyTensorStorage`` and ``RandomSampler`` (uniform), TorchRL ``TensorboardLogger``, the methods'
-own TorchRL losses and target updaters, tqdm. What this file adds: the shared protocol (counters,
-evaluation schedule, reference policies, checkpoints, resume, ``results.json``).
+Library pieces: TorchRL ``Collector`` over the vectorised env, TorchRL ``TensorboardLogger``, the
+methods' own TorchRL losses, tqdm. What this file adds: the protocol written once (config
+validation, env construction, reference policies, evaluation schedule, counters, TensorBoard,
+checkpoints, resume, the time split, ``results.json``). How a collected batch becomes gradient
+updates is one of two small loops beside it (:mod:`uavtrack_rl.training.loops`).
 """
 
 from __future__ import annotations
@@ -24,34 +25,22 @@ from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
+from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
-# What the replay buffer keeps of a transition (the info outputs stay out of it).
-BUFFER_KEYS = [
-    ("agents", "observation"), ("agents", "action"), ("agents", "action_mask"), "state",
-    ("next", "agents", "observation"), ("next", "agents", "action_mask"), ("next", "state"),
-    ("next", "reward"), ("next", "agents", "reward"), ("next", "done"), ("next", "terminated"),
-    ("next", "truncated"),
-]
-
-
-def _finite(td) -> torch.Tensor:
-    """``(B,)`` rows whose floating entries are all finite (NaN never enters the buffer)."""
-    ok = torch.ones(td.batch_size, dtype=torch.bool, device=td.device)
-    for value in td.values(True, True):
-        if value.is_floating_point():
-            ok &= torch.isfinite(value).flatten(len(td.batch_size)).all(-1)
-    return ok
+TIMERS = ("wall_s", "collect_s", "update_s", "eval_s")
 
 
 class Trainer:
     """Trains ``cfg.algo`` on ``cfg.env`` and writes the run into ``run_dir``.
 
     Counters: ``frames`` (joint transitions collected), ``episodes`` (finished), ``iterations``
-    (gradient updates), ``batches`` (collector batches). A checkpoint holds the loss module (online
-    and target parameters), optimiser, exploration state, counters, RNG states and the evaluation
-    history; ``resume=True`` continues from it with the same counters.
+    (gradient steps), ``batches`` (collector batches). Timers (seconds): ``wall_s`` split into
+    ``collect_s`` (policy + env inside the collector), ``update_s`` (the loop's learning work) and
+    ``eval_s`` (evaluations, references included). A checkpoint holds the loss module (online and
+    target parameters), optimiser, exploration state, the loop's own state, counters, timers, RNG
+    states and the evaluation history; ``resume=True`` continues from it with the same counters.
     """
 
     def __init__(self, cfg: Any, run_dir: str | Path, resume: bool | dict[str, Any] = False):
@@ -68,13 +57,17 @@ class Trainer:
         self.eval_env = make_env(self.cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
         self.algo: Algorithm = build_algorithm(self.env, self.cfg.algo, t.total_frames)
         self.counters = {"frames": 0, "episodes": 0, "iterations": 0, "batches": 0}
+        self.timers = dict.fromkeys(TIMERS, 0.0)
         self.history: list[dict[str, Any]] = []
         self.reference: dict[str, dict[str, float]] = {}
-        self.wall_time_s = 0.0
-        self.update_time_s = 0.0
         self.optimizer = None
+        self.loop = None
         if self.algo.trainable:
             self.optimizer = torch.optim.Adam(self.algo.loss.parameters(), lr=self.cfg.algo.lr, fused=True)
+            if self.algo.on_policy:
+                self.loop = OnPolicyLoop(self.algo, self.optimizer, self.cfg, self.counters)
+            else:
+                self.loop = OffPolicyLoop(self.algo, self.optimizer, self.cfg, self.counters, self.env.device)
         self._logger = None
         if resume:
             self.load_checkpoint(resume if isinstance(resume, dict) else None)
@@ -96,20 +89,20 @@ class Trainer:
             self.logger.log_scalar(f"{group}/by_frames/{key}", value, step=frames)
 
     # -------------------------------------------------------- checkpoints
-    def save_checkpoint(self, buffer=None) -> None:
+    def save_checkpoint(self) -> None:
         state = {
             "counters": dict(self.counters), "history": self.history, "reference": self.reference,
-            "wall_time_s": self.wall_time_s, "update_time_s": self.update_time_s,
+            "timers": dict(self.timers),
             "torch_rng": torch.get_rng_state(), "env_rng": self.env._rng.get_state(),
             "config": asdict(self.cfg),
         }
         if self.algo.trainable:
             state["loss"] = self.algo.loss.state_dict()
             state["optimizer"] = self.optimizer.state_dict()
-            state["exploration"] = self.algo.exploration.state_dict()
+            state["loop"] = self.loop.state_dict()
+            if self.algo.exploration is not None:
+                state["exploration"] = self.algo.exploration.state_dict()
             state["target_counter"] = getattr(self.algo.target_updater, "counter", 0)
-        if buffer is not None and self.cfg.train.save_buffer and len(buffer):
-            state["buffer"] = buffer[:]
         tmp = self.run_dir / (CHECKPOINT + ".tmp")
         torch.save(state, tmp)
         os.replace(tmp, self.run_dir / CHECKPOINT)  # atomic: a kill never leaves half a checkpoint
@@ -118,22 +111,24 @@ class Trainer:
         """Restore from ``state`` (a loaded checkpoint) or from ``run_dir``'s checkpoint."""
         if state is None:
             state = read_checkpoint(self.run_dir)
-        self.counters = state["counters"]
+        self.counters.update(state["counters"])  # in place: the loop holds the same dict
         self.history, self.reference = state["history"], state["reference"]
-        self.wall_time_s, self.update_time_s = state["wall_time_s"], state["update_time_s"]
+        self.timers.update(state["timers"])
         torch.set_rng_state(state["torch_rng"])
         self.env._rng.set_state(state["env_rng"])
         if self.algo.trainable:
             self.algo.loss.load_state_dict(state["loss"])
             self.optimizer.load_state_dict(state["optimizer"])
-            self.algo.exploration.load_state_dict(state["exploration"])
+            self.loop.load_state_dict(state["loop"])
+            if self.algo.exploration is not None:
+                self.algo.exploration.load_state_dict(state["exploration"])
             if hasattr(self.algo.target_updater, "counter"):
                 self.algo.target_updater.counter = state["target_counter"]
-        self._resumed_buffer = state.get("buffer")
         return state
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy, tag: str | None = "eval", figure: bool = True) -> dict[str, float]:
+        t0 = time.perf_counter()
         metrics, rollout = evaluate(policy, self.eval_env, self.cfg.train.eval_seed)
         if tag is not None:
             self._log(tag, metrics)
@@ -142,6 +137,7 @@ class Trainer:
                                         title=f"{self.cfg.algo.name} {self.cfg.env.trajectory.name}, "
                                               f"iteration {self.counters['iterations']}")
                 self.logger.experiment.add_figure(f"{tag}/trajectory", fig, global_step=self.counters["iterations"])
+        self.timers["eval_s"] += time.perf_counter() - t0
         return metrics
 
     def reference_policies(self) -> None:
@@ -152,45 +148,22 @@ class Trainer:
                 self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
 
     # ------------------------------------------------------------- training
-    def _update(self, buffer) -> dict[str, float]:
-        algo, clip = self.algo, self.cfg.algo.grad_clip_norm
-        batch = buffer.sample()
-        if algo.prepare_batch is not None:
-            batch = algo.prepare_batch(batch)
-        out = algo.loss(batch)
-        loss = out["loss"]
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), clip)
-        self.optimizer.step()
-        if not algo.per_episode_target_update:
-            algo.target_updater.step()
-        self.counters["iterations"] += 1
-        logs = {k: v.item() for k, v in out.items() if k.startswith("loss")}
-        logs["grad_norm"] = grad_norm.item()
-        return logs
-
     def train(self) -> dict[str, Any]:
         """Run (or continue) training; returns the ``results.json`` content."""
         from torchrl.collectors import Collector
-        from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
         cfg, t = self.cfg, self.cfg.train
-        start = time.perf_counter() - self.wall_time_s
+        start = time.perf_counter() - self.timers["wall_s"]
         if not self.reference:
             self.reference_policies()
         if not self.algo.trainable:  # scripted: evaluation only
             # A scripted policy is shaped by its env: build it again on the evaluation env.
             policy = build_algorithm(self.eval_env, self.cfg.algo, t.total_frames).policy
             self.history.append({**self.counters, **self.evaluate(policy)})
-            self.wall_time_s = time.perf_counter() - start
+            self.timers["wall_s"] = time.perf_counter() - start
             return self.write_results()
         if not self.history:
             self.history.append({**self.counters, **self.evaluate(self.algo.policy)})
-        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(t.buffer_size, device=self.env.device),
-                                        sampler=RandomSampler(), batch_size=t.batch_size)
-        if getattr(self, "_resumed_buffer", None) is not None:
-            buffer.extend(self._resumed_buffer)
         # Whole batches only, so the frame counter ends exactly at a multiple of frames_per_batch.
         remaining = (t.total_frames - self.counters["frames"]) // t.frames_per_batch * t.frames_per_batch
         collector = None
@@ -201,50 +174,44 @@ class Trainer:
         bar = tqdm(total=t.total_frames, initial=self.counters["frames"], unit="frame", disable=not t.progress,
                    dynamic_ncols=True, desc=f"{cfg.algo.name}")
         last_eval = self.history[-1]
+        batches = iter(collector or [])
         try:
-            for data in collector or []:
-                data = data.reshape(-1).select(*BUFFER_KEYS)
+            while True:
+                t0 = time.perf_counter()
+                data = next(batches, None)
+                t1 = time.perf_counter()
+                if data is None:
+                    break
+                self.timers["collect_s"] += t1 - t0
                 n = data.numel()
-                ok = _finite(data)
-                data = data[ok] if not ok.all() else data
-                buffer.extend(data)
+                finished, logs = self.loop.process(data)
+                self.timers["update_s"] += time.perf_counter() - t1
                 self.counters["frames"] += n
                 self.counters["batches"] += 1
-                finished = int(data.get(("next", "done")).sum())
                 self.counters["episodes"] += finished
-                self.algo.exploration.step(n)
-                logs: dict[str, float] = {}
-                t0 = time.perf_counter()
-                if len(buffer) >= max(t.batch_size, t.init_random_frames):
-                    for _ in range(t.updates_per_batch):
-                        logs = self._update(buffer)
-                self.update_time_s += time.perf_counter() - t0
-                if self.algo.per_episode_target_update:
-                    for _ in range(finished):
-                        self.algo.target_updater.step()
-                logs.update(epsilon=float(self.algo.exploration.eps), episodes=self.counters["episodes"],
-                            reward=data.get(("next", "reward")).mean().item())
+                logs.update(episodes=self.counters["episodes"], reward=data.get(("next", "reward")).mean().item())
                 self._log("train", logs)
-                self.wall_time_s = time.perf_counter() - start
-                self._log("time", {"wall_s": self.wall_time_s, "update_s": self.update_time_s})
                 b = self.counters["batches"]
-                out_of_time = t.max_minutes is not None and self.wall_time_s > 60 * t.max_minutes
+                out_of_time = t.max_minutes is not None and time.perf_counter() - start > 60 * t.max_minutes
                 last = self.counters["frames"] + t.frames_per_batch > t.total_frames or out_of_time
                 if b % t.eval_every_batches == 0 or last:
                     last_eval = {**self.counters, **self.evaluate(self.algo.policy)}
                     self.history.append(last_eval)
+                self.timers["wall_s"] = time.perf_counter() - start
+                self._log("time", self.timers)
                 if b % t.checkpoint_every_batches == 0 and not last:  # the last one is saved below
-                    self.save_checkpoint(buffer)
+                    self.save_checkpoint()
                 bar.update(n)
-                bar.set_postfix(it=self.counters["iterations"], err=f"{last_eval['error_m']:.1f}m")
+                bar.set_postfix(it=self.counters["iterations"], err=f"{last_eval['error_m']:.1f}m",
+                                collect_fps=f"{self.counters['frames'] / max(self.timers['collect_s'], 1e-9):.0f}")
                 if out_of_time:
                     break
         finally:
             bar.close()
             if collector is not None:
                 collector.shutdown()
-        self.wall_time_s = time.perf_counter() - start
-        self.save_checkpoint(buffer)
+        self.timers["wall_s"] = time.perf_counter() - start
+        self.save_checkpoint()
         return self.write_results()
 
     def write_results(self) -> dict[str, Any]:
@@ -253,8 +220,9 @@ class Trainer:
         results = {
             "algo": self.cfg.algo.name, "trajectory": self.cfg.env.trajectory.name, "seed": self.cfg.seed,
             **self.counters,
-            "wall_time_s": self.wall_time_s,
-            "time_per_iteration_s": self.update_time_s / it if it else None,
+            "wall_time_s": self.timers["wall_s"],
+            "time_per_iteration_s": self.timers["update_s"] / it if it else None,
+            "time_s": {k.removesuffix("_s"): v for k, v in self.timers.items()},
             "eval": {k: v for k, v in final.items() if k not in self.counters},
             "reference": self.reference,
             "history": self.history,
@@ -283,7 +251,12 @@ def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
         raise FileNotFoundError(f"invalid config value resume={str(run_dir)!r}: no {CHECKPOINT} there")
-    return torch.load(path, weights_only=False)
+    try:
+        return torch.load(path, weights_only=True)  # never unpickles code: safe for runs made by others
+    except Exception as err:  # torch raises UnpicklingError (and others) for objects it will not load
+        raise ValueError(f"invalid config value resume={str(run_dir)!r}: {path} holds more than tensors and "
+                         f"plain containers, which this loader refuses ({type(err).__name__}: "
+                         f"{str(err).splitlines()[0]})") from err
 
 
 def run(cfg: Any, run_dir: str | Path) -> dict[str, Any]:

@@ -1,0 +1,155 @@
+"""The two ways a method turns collected batches into gradient updates (ALGORITHMS.md 2-3).
+
+The protocol (:class:`uavtrack_rl.training.Trainer`) owns the env, the collector, the counters, the
+evaluation schedule, logging, checkpoints and ``results.json``; it hands every collected batch
+``(E, T)`` to one of these loops and gets back the metrics to log:
+
+- :class:`OffPolicyLoop` (ZD-RL, VDN, QMIX, QTRAN, IDQN): uniform replay
+  (``TensorDictReplayBuffer`` + ``LazyTensorStorage`` + ``RandomSampler``), ``updates_per_batch``
+  sampled updates per batch, target-network updates, epsilon annealing;
+- :class:`OnPolicyLoop` (MAPPO, IPPO): TorchRL's ``GAE`` on the batch just collected, then
+  ``algo.ppo_epochs`` passes of ``algo.num_minibatches`` shuffled minibatches of ``ClipPPOLoss``.
+
+An *iteration* is one gradient step in both (the paper's Table IV unit).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from uavtrack_rl.algorithms import Algorithm
+
+# What the replay buffer keeps of a transition (the info outputs stay out of it).
+BUFFER_KEYS = [
+    ("agents", "observation"), ("agents", "action"), ("agents", "action_mask"), "state",
+    ("next", "agents", "observation"), ("next", "agents", "action_mask"), ("next", "state"),
+    ("next", "reward"), ("next", "agents", "reward"), ("next", "done"), ("next", "terminated"),
+    ("next", "truncated"),
+]
+REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
+_DIAGNOSTICS = ("entropy", "kl_approx", "clip_fraction")  # ClipPPOLoss outputs logged beside the losses
+
+
+def finite_rows(td: TensorDictBase) -> torch.Tensor:
+    """``(B,)`` rows whose floating entries are all finite (NaN never enters a buffer or a loss)."""
+    ok = torch.ones(td.batch_size, dtype=torch.bool, device=td.device)
+    for value in td.values(True, True):
+        if value.is_floating_point():
+            ok &= torch.isfinite(value).flatten(len(td.batch_size)).all(-1)
+    return ok
+
+
+def scale_rewards(td: TensorDictBase, scale: float) -> TensorDictBase:
+    """Multiply the team and per-agent rewards by ``algo.reward_scale`` (changes no optimal policy)."""
+    if scale != 1.0:
+        for key in REWARD_KEYS:
+            if key in td.keys(True):
+                td.set(key, td.get(key) * scale)
+    return td
+
+
+class _Loop:
+    """What both loops share: the optimiser step and the iteration counter."""
+
+    def __init__(self, algo: Algorithm, optimizer: torch.optim.Optimizer, cfg: Any, counters: dict[str, int]):
+        self.algo, self.optimizer, self.cfg, self.counters = algo, optimizer, cfg, counters
+
+    def _gradient_step(self, out: TensorDictBase) -> dict[str, float]:
+        """Backward of ``out["loss"]`` (or the sum of its ``loss_*`` terms), clip, Adam; count it."""
+        loss = out["loss"] if "loss" in out.keys() else sum(v for k, v in out.items() if k.startswith("loss_"))
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.algo.loss.parameters(), self.cfg.algo.grad_clip_norm)
+        self.optimizer.step()
+        self.counters["iterations"] += 1
+        logs = {k: v.item() for k, v in out.items() if (k.startswith("loss") or k in _DIAGNOSTICS) and v.numel() == 1}
+        logs["grad_norm"] = grad_norm.item()
+        return logs
+
+    # Checkpoint hooks: what of the loop's own state a checkpoint keeps.
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+
+class OffPolicyLoop(_Loop):
+    """Replay, sampled updates, target-network updates and epsilon annealing (ALGORITHMS.md 3)."""
+
+    def __init__(self, algo: Algorithm, optimizer: torch.optim.Optimizer, cfg: Any, counters: dict[str, int],
+                 device: torch.device):
+        super().__init__(algo, optimizer, cfg, counters)
+        from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+
+        t = cfg.train
+        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(t.buffer_size, device=device),
+                                             sampler=RandomSampler(), batch_size=t.batch_size)
+
+    def process(self, data: TensorDictBase) -> tuple[int, dict[str, float]]:
+        """Store the batch, run ``updates_per_batch`` updates; returns (episodes finished, logs)."""
+        t, algo = self.cfg.train, self.algo
+        data = data.reshape(-1).select(*BUFFER_KEYS)
+        ok = finite_rows(data)
+        self.buffer.extend(data[ok] if not ok.all() else data)
+        finished = int(data.get(("next", "done")).sum())
+        algo.exploration.step(data.numel())
+        logs: dict[str, float] = {}
+        if len(self.buffer) >= max(t.batch_size, t.init_random_frames):
+            for _ in range(t.updates_per_batch):
+                batch = scale_rewards(self.buffer.sample(), self.cfg.algo.reward_scale)
+                if algo.prepare_batch is not None:
+                    batch = algo.prepare_batch(batch)
+                logs = self._gradient_step(algo.loss(batch))
+                if not algo.per_episode_target_update:
+                    algo.target_updater.step()
+        if algo.per_episode_target_update:
+            for _ in range(finished):
+                algo.target_updater.step()
+        logs["epsilon"] = float(algo.exploration.eps)
+        return finished, logs
+
+    def state_dict(self) -> dict[str, Any]:
+        if not self.cfg.train.save_buffer or not len(self.buffer):
+            return {}
+        return {"buffer": self.buffer[:].to_dict()}  # plain tensors: loadable with weights_only=True
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        from tensordict import TensorDict
+
+        if state.get("buffer") is not None:
+            stored = TensorDict.from_dict(state["buffer"])
+            self.buffer.extend(stored.reshape(-1))
+
+
+class OnPolicyLoop(_Loop):
+    """GAE on the batch just collected, then ``algo.ppo_epochs`` passes of shuffled minibatches.
+
+    GAE cuts each trajectory at ``done`` and stops bootstrapping only at ``terminated``: at the
+    V-slot time limit (a truncation) the advantage bootstraps from ``V(s')`` (ALGORITHMS.md 2, 7).
+    Rewards are multiplied by ``algo.reward_scale`` first, which scales the value target.
+    """
+
+    def process(self, data: TensorDictBase) -> tuple[int, dict[str, float]]:
+        algo, a = self.algo, self.cfg.algo
+        finished = int(data.get(("next", "done")).sum())
+        data = scale_rewards(algo.prepare_batch(data), a.reward_scale)
+        with torch.no_grad():
+            algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
+                                      target_params=algo.loss.target_critic_network_params)
+        flat = data.reshape(-1)
+        ok = finite_rows(flat)
+        flat = flat[ok] if not ok.all() else flat
+        size = flat.shape[0] // a.num_minibatches
+        logs: dict[str, float] = {}
+        for _ in range(a.ppo_epochs):
+            order = torch.randperm(flat.shape[0], device=flat.device)
+            for k in range(a.num_minibatches):
+                logs = self._gradient_step(algo.loss(flat[order[k * size:(k + 1) * size]]))
+        return finished, logs
+
+
+__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "finite_rows", "scale_rewards"]
