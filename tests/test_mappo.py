@@ -12,7 +12,7 @@ from tensordict import TensorDict
 from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
 from uavtrack_rl.envs import compose_config, make_env
-from uavtrack_rl.training.loops import scale_rewards
+from uavtrack_rl.training.loops import learning_rewards
 
 GAMMA, LAMBDA = 0.9, 0.95
 
@@ -93,7 +93,7 @@ def test_loss_uses_the_masked_log_probabilities():
     # An unmasked softmax would give a different (smaller) log-probability on the passive rows.
     unmasked = logits.log_softmax(-1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
     assert (unmasked[..., 1:] < expected[..., 1:] - 1e-3).all()
-    data = scale_rewards(algo.prepare_batch(td), cfg.algo.reward_scale)
+    data = learning_rewards(algo.prepare_batch(td), cfg.algo)
     with torch.no_grad():
         algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
                                   target_params=algo.loss.target_critic_network_params)

@@ -147,6 +147,7 @@ class ObsConfig:
     """Observations (SPEC 10)."""
 
     include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
+    include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
     position_scale: float = 1.0e-3  # 1/m
     range_scale: float = 1.0e-3  # 1/m
@@ -199,6 +200,7 @@ ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "mappo", "ippo", "pursuit", "r
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
+SHAPINGS = ("none", "crlb")
 
 
 @dataclass
@@ -224,6 +226,8 @@ class AlgoConfig:
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
     reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
+    shaping: str = "none"  # potential-based shaping for learning only: none | crlb (Phi = -shaping_scale x CRLB)
+    shaping_scale: float = 10.0  # kappa of Phi(s) = -kappa CRLB(s), reward units per metre
     # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
     centralized_critic: bool = True  # MAPPO; false = IPPO
     ppo_epochs: int = 4  # passes over each collected batch
@@ -371,6 +375,8 @@ def validate_train_config(cfg: "RootConfig") -> None:
            "must satisfy 0 <= eps_end <= eps_start <= 1")
     _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
     _check(a.reward_scale > 0, "algo.reward_scale", a.reward_scale, "must be > 0 (a scale keeps the optimal policy)")
+    _check(a.shaping in SHAPINGS, "algo.shaping", a.shaping, f"must be one of {list(SHAPINGS)}")
+    _check(a.shaping_scale >= 0, "algo.shaping_scale", a.shaping_scale, "must be >= 0")
     _check(a.ppo_epochs >= 1, "algo.ppo_epochs", a.ppo_epochs, "must be >= 1")
     _check(1 <= a.num_minibatches <= t.frames_per_batch, "algo.num_minibatches", a.num_minibatches,
            f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")

@@ -122,7 +122,8 @@ class UAVTrackingEnv(EnvBase):
         mask[0] = True
         mask[1:, : self.n_moves] = True
         self._action_mask = mask.expand(num_envs, -1, -1)  # a constant view, never written to
-        self.obs_dim = 6 + 3 * env_cfg.obs.include_estimate + env_cfg.obs.include_time
+        self.obs_dim = (6 + 3 * env_cfg.obs.include_estimate + 3 * self.n_passive * env_cfg.obs.include_teammates
+                        + env_cfg.obs.include_time)
         self._make_specs()
         # Per-scenario state buffers.
         e, a, v = num_envs, self.n_agents, env_cfg.episode_slots
@@ -250,6 +251,10 @@ class UAVTrackingEnv(EnvBase):
                  * o.range_scale]
         if o.include_estimate:
             parts.append((self._estimate.unsqueeze(1) - pos) * o.position_scale)
+        if o.include_teammates:  # the others' positions relative to the UAV, in index order (A-1 of them)
+            rel = pos.unsqueeze(1) - pos.unsqueeze(2)  # (E, A, A, 3): [e, i, j] = u_j - u_i
+            others = ~torch.eye(self.n_agents, dtype=torch.bool, device=self.device)
+            parts.append(rel[:, others].view(pos.shape[0], self.n_agents, -1) * o.position_scale)
         if o.include_time:
             frac = (self._t.to(self.dtype) / self.cfg.episode_slots).view(-1, 1, 1)
             parts.append(frac.expand(-1, self.n_agents, 1))

@@ -27,7 +27,7 @@ BUFFER_KEYS = [
     ("agents", "observation"), ("agents", "action"), ("agents", "action_mask"), "state",
     ("next", "agents", "observation"), ("next", "agents", "action_mask"), ("next", "state"),
     ("next", "reward"), ("next", "agents", "reward"), ("next", "done"), ("next", "terminated"),
-    ("next", "truncated"),
+    ("next", "truncated"), "crlb_m", ("next", "crlb_m"),
 ]
 REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
 _DIAGNOSTICS = ("entropy", "kl_approx", "clip_fraction")  # ClipPPOLoss outputs logged beside the losses
@@ -42,12 +42,28 @@ def finite_rows(td: TensorDictBase) -> torch.Tensor:
     return ok
 
 
-def scale_rewards(td: TensorDictBase, scale: float) -> TensorDictBase:
-    """Multiply the team and per-agent rewards by ``algo.reward_scale`` (changes no optimal policy)."""
-    if scale != 1.0:
-        for key in REWARD_KEYS:
-            if key in td.keys(True):
-                td.set(key, td.get(key) * scale)
+def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
+    """The rewards a method learns from: the env's, potential-shaped and scaled (neither changes
+    the optimal policy; the evaluation always uses the env's own reward and error).
+
+    ``algo.shaping=crlb`` adds Ng et al.'s potential-based term with ``Phi(s) = -kappa CRLB(s)``
+    (``kappa`` = ``algo.shaping_scale``, reward units per metre; ``CRLB(s)`` = the env's ``crlb_m``
+    of the geometry flown in that slot): ``r' = r + gamma (1 - terminated) Phi(s') - Phi(s)``.
+    Then ``r'`` is multiplied by ``algo.reward_scale``. Team and per-agent rewards alike.
+    """
+    bonus = None
+    if algo_cfg.shaping == "crlb":
+        alive = 1.0 - td.get(("next", "terminated")).to(td.get(("next", "reward")).dtype)
+        bonus = algo_cfg.shaping_scale * (td.get("crlb_m") - algo_cfg.gamma * alive * td.get(("next", "crlb_m")))
+    for key in REWARD_KEYS:
+        if key not in td.keys(True):
+            continue
+        reward = td.get(key)
+        if bonus is not None:
+            reward = reward + (bonus if reward.dim() == bonus.dim() else bonus.unsqueeze(-2))
+        if algo_cfg.reward_scale != 1.0:
+            reward = reward * algo_cfg.reward_scale
+        td.set(key, reward)
     return td
 
 
@@ -100,7 +116,7 @@ class OffPolicyLoop(_Loop):
         logs: dict[str, float] = {}
         if len(self.buffer) >= max(t.batch_size, t.init_random_frames):
             for _ in range(t.updates_per_batch):
-                batch = scale_rewards(self.buffer.sample(), self.cfg.algo.reward_scale)
+                batch = learning_rewards(self.buffer.sample(), self.cfg.algo)
                 if algo.prepare_batch is not None:
                     batch = algo.prepare_batch(batch)
                 logs = self._gradient_step(algo.loss(batch))
@@ -130,13 +146,13 @@ class OnPolicyLoop(_Loop):
 
     GAE cuts each trajectory at ``done`` and stops bootstrapping only at ``terminated``: at the
     V-slot time limit (a truncation) the advantage bootstraps from ``V(s')`` (ALGORITHMS.md 2, 7).
-    Rewards are multiplied by ``algo.reward_scale`` first, which scales the value target.
+    Rewards go through :func:`learning_rewards` first (``algo.reward_scale`` scales the value target).
     """
 
     def process(self, data: TensorDictBase) -> tuple[int, dict[str, float]]:
         algo, a = self.algo, self.cfg.algo
         finished = int(data.get(("next", "done")).sum())
-        data = scale_rewards(algo.prepare_batch(data), a.reward_scale)
+        data = learning_rewards(algo.prepare_batch(data), a)
         with torch.no_grad():
             algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
                                       target_params=algo.loss.target_critic_network_params)
@@ -152,4 +168,4 @@ class OnPolicyLoop(_Loop):
         return finished, logs
 
 
-__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "finite_rows", "scale_rewards"]
+__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "finite_rows", "learning_rewards"]

@@ -1,0 +1,68 @@
+"""Learning-side options of issue 8: reward scaling and potential-based shaping (neither changes the
+optimal policy), and the teammates observation extension."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from uavtrack_rl.config import AlgoConfig, to_structured
+from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.training.loops import BUFFER_KEYS, learning_rewards
+
+
+def _episode(T: int = 6, A: int = 5, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    crlb = torch.rand(T + 1, 1, generator=g) * 50  # CRLB(s_0..s_T)
+    reward = -torch.rand(T, 1, generator=g) * 100
+    term = torch.zeros(T, 1, dtype=torch.bool)
+    nxt = TensorDict({"reward": reward, "crlb_m": crlb[1:], "terminated": term,
+                      "agents": TensorDict({"reward": reward.unsqueeze(1).expand(T, A, 1).clone()}, [T, A])}, [T])
+    return TensorDict({"crlb_m": crlb[:-1], "next": nxt}, [T])
+
+
+@pytest.mark.parametrize("gamma, kappa", [(0.9, 10.0), (0.0, 3.0), (0.99, 0.5)])
+def test_crlb_shaping_is_potential_based(gamma, kappa):
+    """sum_t gamma^t r'_t = sum_t gamma^t r_t + gamma^T Phi(s_T) - Phi(s_0), Phi = -kappa CRLB (Ng et al. 1999)."""
+    td = _episode()
+    raw = td.get(("next", "reward")).clone().squeeze(-1)
+    cfg = AlgoConfig(gamma=gamma, shaping="crlb", shaping_scale=kappa)
+    shaped = learning_rewards(td.clone(), cfg)
+    r = shaped.get(("next", "reward")).squeeze(-1)
+    disc = gamma ** torch.arange(len(r), dtype=r.dtype)
+    phi0, phiT = -kappa * td.get("crlb_m")[0, 0], -kappa * td.get(("next", "crlb_m"))[-1, 0]
+    expected = (disc * raw).sum() + gamma ** len(r) * phiT - phi0
+    torch.testing.assert_close((disc * r).sum(), expected, rtol=1e-5, atol=1e-3)
+    # the per-agent copy of the team reward is shaped identically
+    torch.testing.assert_close(shaped.get(("next", "agents", "reward"))[:, 0, 0], r)
+
+
+def test_shaping_stops_at_a_termination_and_scale_multiplies():
+    td = _episode(T=1)
+    td.set(("next", "terminated"), torch.ones(1, 1, dtype=torch.bool))
+    cfg = AlgoConfig(gamma=0.9, shaping="crlb", shaping_scale=2.0, reward_scale=0.01)
+    r = learning_rewards(td.clone(), cfg).get(("next", "reward"))
+    torch.testing.assert_close(r, 0.01 * (td.get(("next", "reward")) + 2.0 * td.get("crlb_m")))  # Phi(terminal) = 0
+
+
+def test_defaults_leave_the_reward_untouched():
+    td = _episode()
+    out = learning_rewards(td.clone(), AlgoConfig())
+    assert torch.equal(out.get(("next", "reward")), td.get(("next", "reward")))
+
+
+def test_buffer_keeps_what_shaping_needs():
+    assert "crlb_m" in BUFFER_KEYS and ("next", "crlb_m") in BUFFER_KEYS
+
+
+def test_teammates_observation_is_the_others_relative_positions():
+    cfg = to_structured(compose_config(["env.obs.include_teammates=true"]))
+    env = make_env(cfg, num_envs=4)
+    obs = env.reset().get(("agents", "observation"))
+    assert obs.shape[-1] == 6 + 3 * 4
+    pos = obs[..., :3] / cfg.env.obs.position_scale
+    for i in range(5):
+        others = [j for j in range(5) if j != i]
+        rel = (pos[:, others] - pos[:, i:i + 1]).reshape(4, -1) * cfg.env.obs.position_scale
+        torch.testing.assert_close(obs[:, i, 6:18], rel)
