@@ -14,24 +14,25 @@ from uavtrack_rl.training.loops import BUFFER_KEYS, learning_rewards
 
 def _episode(T: int = 6, A: int = 5, seed: int = 0) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
-    crlb = torch.rand(T + 1, 1, generator=g) * 50  # CRLB(s_0..s_T)
+    crlb = 1 + torch.rand(T + 1, 1, generator=g) * 50  # full-power CRLB(s_0..s_T), m
     reward = -torch.rand(T, 1, generator=g) * 100
     term = torch.zeros(T, 1, dtype=torch.bool)
-    nxt = TensorDict({"reward": reward, "crlb_m": crlb[1:], "terminated": term,
+    nxt = TensorDict({"reward": reward, "crlb_full_power_m": crlb[1:], "terminated": term,
                       "agents": TensorDict({"reward": reward.unsqueeze(1).expand(T, A, 1).clone()}, [T, A])}, [T])
-    return TensorDict({"crlb_m": crlb[:-1], "next": nxt}, [T])
+    return TensorDict({"crlb_full_power_m": crlb[:-1], "next": nxt}, [T])
 
 
 @pytest.mark.parametrize("gamma, kappa", [(0.9, 10.0), (0.0, 3.0), (0.99, 0.5)])
 def test_crlb_shaping_is_potential_based(gamma, kappa):
-    """sum_t gamma^t r'_t = sum_t gamma^t r_t + gamma^T Phi(s_T) - Phi(s_0), Phi = -kappa CRLB (Ng et al. 1999)."""
+    """sum_t gamma^t r'_t = sum_t gamma^t r_t + gamma^T Phi(s_T) - Phi(s_0), Phi = -kappa ln CRLB (Ng et al. 1999)."""
     td = _episode()
     raw = td.get(("next", "reward")).clone().squeeze(-1)
-    cfg = AlgoConfig(gamma=gamma, shaping="crlb", shaping_scale=kappa)
+    cfg = AlgoConfig(gamma=gamma, shaping="log_crlb", shaping_scale=kappa)
     shaped = learning_rewards(td.clone(), cfg)
     r = shaped.get(("next", "reward")).squeeze(-1)
     disc = gamma ** torch.arange(len(r), dtype=r.dtype)
-    phi0, phiT = -kappa * td.get("crlb_m")[0, 0], -kappa * td.get(("next", "crlb_m"))[-1, 0]
+    phi0 = -kappa * td.get("crlb_full_power_m")[0, 0].log()
+    phiT = -kappa * td.get(("next", "crlb_full_power_m"))[-1, 0].log()
     expected = (disc * raw).sum() + gamma ** len(r) * phiT - phi0
     torch.testing.assert_close((disc * r).sum(), expected, rtol=1e-5, atol=1e-3)
     # the per-agent copy of the team reward is shaped identically
@@ -41,9 +42,10 @@ def test_crlb_shaping_is_potential_based(gamma, kappa):
 def test_shaping_stops_at_a_termination_and_scale_multiplies():
     td = _episode(T=1)
     td.set(("next", "terminated"), torch.ones(1, 1, dtype=torch.bool))
-    cfg = AlgoConfig(gamma=0.9, shaping="crlb", shaping_scale=2.0, reward_scale=0.01)
+    cfg = AlgoConfig(gamma=0.9, shaping="log_crlb", shaping_scale=2.0, reward_scale=0.01)
     r = learning_rewards(td.clone(), cfg).get(("next", "reward"))
-    torch.testing.assert_close(r, 0.01 * (td.get(("next", "reward")) + 2.0 * td.get("crlb_m")))  # Phi(terminal) = 0
+    expected = 0.01 * (td.get(("next", "reward")) + 2.0 * td.get("crlb_full_power_m").log())  # Phi(terminal) = 0
+    torch.testing.assert_close(r, expected)
 
 
 def test_defaults_leave_the_reward_untouched():
@@ -53,7 +55,7 @@ def test_defaults_leave_the_reward_untouched():
 
 
 def test_buffer_keeps_what_shaping_needs():
-    assert "crlb_m" in BUFFER_KEYS and ("next", "crlb_m") in BUFFER_KEYS
+    assert "crlb_full_power_m" in BUFFER_KEYS and ("next", "crlb_full_power_m") in BUFFER_KEYS
 
 
 def test_teammates_observation_is_the_others_relative_positions():
@@ -66,3 +68,26 @@ def test_teammates_observation_is_the_others_relative_positions():
         others = [j for j in range(5) if j != i]
         rel = (pos[:, others] - pos[:, i:i + 1]).reshape(4, -1) * cfg.env.obs.position_scale
         torch.testing.assert_close(obs[:, i, 6:18], rel)
+
+
+def test_full_power_crlb_is_the_crlb_of_the_same_geometry_at_full_power():
+    from uavtrack_rl.localization import crlb_rmse
+    from uavtrack_rl.sim import range_variance
+
+    cfg = to_structured(compose_config([]))
+    env = make_env(cfg, num_envs=32, seed=3)
+    spec = env.full_action_spec["agents", "action"]
+    td = env.reset()
+    td.set(("agents", "action"), spec.rand())
+    td["agents", "action"][:, 0] = td["agents", "action"][:, 0] % env.n_moves  # lowest power: 0.125 W
+    nxt = env.step(td).get("next")
+    pos = nxt.get(("agents", "observation"))[..., :3] / cfg.env.obs.position_scale
+    target = nxt.get("target_position")
+    d = (pos - target.unsqueeze(1)).norm(dim=-1)
+    n = cfg.env.noise
+    full = max(cfg.env.sensing.power_levels_w)
+    variance, _ = range_variance(n.model, torch.full((32,), full), d[:, 0], d[:, 1:], k_ref=n.k_ref, p_ref_w=n.p_ref_w)
+    expected = crlb_rmse(target, pos[:, 0], pos[:, 1:], variance)
+    torch.testing.assert_close(nxt.get("crlb_full_power_m").squeeze(-1), expected, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(nxt.get("crlb_m") / nxt.get("crlb_full_power_m"),
+                               torch.full_like(nxt.get("crlb_m"), (full / 0.125) ** 0.5), rtol=1e-4, atol=1e-4)

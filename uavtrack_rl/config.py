@@ -200,7 +200,7 @@ ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "mappo", "ippo", "pursuit", "r
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
-SHAPINGS = ("none", "crlb")
+SHAPINGS = ("none", "log_crlb")
 
 
 @dataclass
@@ -226,8 +226,8 @@ class AlgoConfig:
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
     reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
-    shaping: str = "none"  # potential-based shaping for learning only: none | crlb (Phi = -shaping_scale x CRLB)
-    shaping_scale: float = 10.0  # kappa of Phi(s) = -kappa CRLB(s), reward units per metre
+    shaping: str = "none"  # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power)
+    shaping_scale: float = 100.0  # kappa of Phi(s), reward units
     # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
     centralized_critic: bool = True  # MAPPO; false = IPPO
     ppo_epochs: int = 4  # passes over each collected batch

@@ -55,6 +55,7 @@ class Measurement(NamedTuple):
     estimate: Tensor  # (n, 3) BS estimate (m)
     error: Tensor  # (n,) ||s_hat - s|| (m)
     crlb: Tensor  # (n,) CRLB RMSE of this geometry (m)
+    crlb_full_power: Tensor  # (n,) the same geometry's CRLB had the active UAV transmitted at full power (m)
     snr_db: Tensor  # (n, M) sensing SNR
     bs_snr_db: Tensor  # (n, M) passive-to-BS SNR
     outage: Tensor  # (n, M) bool, report missed the deadline
@@ -154,7 +155,7 @@ class UAVTrackingEnv(EnvBase):
                 flight_energy_j=Unbounded(shape=(e, a, 1), device=dev, dtype=dt),
                 shape=(e, a), device=dev),
             state=real(a * self.obs_dim),
-            target_position=real(3), estimate=real(3), error_m=real(1), crlb_m=real(1),
+            target_position=real(3), estimate=real(3), error_m=real(1), crlb_m=real(1), crlb_full_power_m=real(1),
             snr_db=real(m), bs_snr_db=real(m), outage=flag(m), localization_failed=flag(1),
             violations=real(1), altitude_violations=real(1), transmit_energy_j=real(1),
             step_count=Unbounded(shape=(e, 1), device=dev, dtype=torch.long),
@@ -239,7 +240,9 @@ class UAVTrackingEnv(EnvBase):
             estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
         error = _distance(estimate, target)
         crlb = crlb_rmse(target, active, passive, variance)
-        return Measurement(range_sums, estimate, error, crlb, snr_db, link.snr_db, outage,
+        # range_sum and bistatic noise: sigma^2 proportional to 1/p0, so the CRLB scales as p0^-1/2 (SPEC 5).
+        crlb_full = crlb if noise.model == "fixed_snr" else crlb * (power_w / self._power_levels.max()).sqrt()
+        return Measurement(range_sums, estimate, error, crlb, crlb_full, snr_db, link.snr_db, outage,
                            sol.failed | too_few, tx_energy)
 
     def _observation(self) -> Tensor:
@@ -280,6 +283,7 @@ class UAVTrackingEnv(EnvBase):
             "state": obs.reshape(e, a * self.obs_dim),
             "target_position": target, "estimate": meas.estimate,
             "error_m": meas.error.unsqueeze(-1), "crlb_m": meas.crlb.unsqueeze(-1),
+            "crlb_full_power_m": meas.crlb_full_power.unsqueeze(-1),
             "snr_db": meas.snr_db, "bs_snr_db": meas.bs_snr_db, "outage": meas.outage,
             "localization_failed": meas.failed.unsqueeze(-1),
             "violations": violations.to(self.dtype).unsqueeze(-1),

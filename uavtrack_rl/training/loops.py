@@ -27,7 +27,7 @@ BUFFER_KEYS = [
     ("agents", "observation"), ("agents", "action"), ("agents", "action_mask"), "state",
     ("next", "agents", "observation"), ("next", "agents", "action_mask"), ("next", "state"),
     ("next", "reward"), ("next", "agents", "reward"), ("next", "done"), ("next", "terminated"),
-    ("next", "truncated"), "crlb_m", ("next", "crlb_m"),
+    ("next", "truncated"), "crlb_full_power_m", ("next", "crlb_full_power_m"),
 ]
 REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
 _DIAGNOSTICS = ("entropy", "kl_approx", "clip_fraction")  # ClipPPOLoss outputs logged beside the losses
@@ -46,15 +46,20 @@ def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
     """The rewards a method learns from: the env's, potential-shaped and scaled (neither changes
     the optimal policy; the evaluation always uses the env's own reward and error).
 
-    ``algo.shaping=crlb`` adds Ng et al.'s potential-based term with ``Phi(s) = -kappa CRLB(s)``
-    (``kappa`` = ``algo.shaping_scale``, reward units per metre; ``CRLB(s)`` = the env's ``crlb_m``
-    of the geometry flown in that slot): ``r' = r + gamma (1 - terminated) Phi(s') - Phi(s)``.
-    Then ``r'`` is multiplied by ``algo.reward_scale``. Team and per-agent rewards alike.
+    ``algo.shaping=log_crlb`` adds Ng et al.'s potential-based term
+    ``r' = r + gamma (1 - terminated) Phi(s') - Phi(s)`` with ``Phi(s) = -kappa ln(C(s) / 1 m)``,
+    ``kappa`` = ``algo.shaping_scale`` (reward units) and ``C(s)`` = the env's ``crlb_full_power_m``:
+    the CRLB of the UAVs' geometry in that slot at full transmit power. A function of positions
+    only: the power of the slot before (not in the observation) does not enter it, and the log
+    tames the heavy tail of near-coplanar formations. Then ``r'`` is multiplied by
+    ``algo.reward_scale``. Team and per-agent rewards alike.
     """
     bonus = None
-    if algo_cfg.shaping == "crlb":
+    if algo_cfg.shaping == "log_crlb":
         alive = 1.0 - td.get(("next", "terminated")).to(td.get(("next", "reward")).dtype)
-        bonus = algo_cfg.shaping_scale * (td.get("crlb_m") - algo_cfg.gamma * alive * td.get(("next", "crlb_m")))
+        phi = td.get("crlb_full_power_m").log()
+        phi_next = td.get(("next", "crlb_full_power_m")).log()
+        bonus = algo_cfg.shaping_scale * (phi - algo_cfg.gamma * alive * phi_next)
     for key in REWARD_KEYS:
         if key not in td.keys(True):
             continue
