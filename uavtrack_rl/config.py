@@ -132,10 +132,23 @@ class ConstraintConfig:
     l_max_m: float = 10000.0
 
 
+REWARD_MODES = ("paper", "distance", "distance_improvement")
+
+
 @dataclass
 class RewardConfig:
-    """Reward (SPEC 9)."""
+    """Reward (SPEC 9): ``-tracking_cost - violation_penalty * violations - energy_weight * E_tx``.
 
+    ``mode`` picks the tracking cost (m). ``paper`` (default): ``min(error, error_clip_m)``.
+    Diagnostics whose optimum is known (close in on the target), never defaults: ``distance``: the
+    UAVs' mean distance to the true target, ``mean_m ||u_m(t+1) - s(t+1)||``;
+    ``distance_improvement``: its change over the slot, ``mean_m ||u_m(t+1) - s(t+1)|| -
+    mean_m ||u_m(t) - s(t)||`` (so the reward is the one-slot decrease). The penalty and energy
+    terms apply in every mode (``violation_penalty=0`` leaves the pure distance); the evaluation
+    metrics stay the paper's, only ``reward_sum`` follows the mode.
+    """
+
+    mode: str = "paper"  # [D] paper | distance | distance_improvement (diagnostics)
     violation_penalty: float = 100.0  # [D] per violated distance constraint per slot
     error_clip_m: float = 1000.0  # [D]
     energy_weight: float = 0.0  # reward units per joule of transmit energy
@@ -327,6 +340,7 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(c.l_max_m > c.l_min_m, f"{p}.constraints.l_min_m", c.l_min_m,
            f"must be < env.constraints.l_max_m={c.l_max_m}")
     r = env.reward
+    _check(r.mode in REWARD_MODES, f"{p}.reward.mode", r.mode, f"must be one of {list(REWARD_MODES)}")
     _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
     _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")

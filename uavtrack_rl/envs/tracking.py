@@ -327,6 +327,8 @@ class UAVTrackingEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg, kin = self.cfg, self.cfg.kinematics
         action = tensordict.get(("agents", "action")).long()
+        if cfg.reward.mode == "distance_improvement":  # the diagnostic reward needs the slot's start
+            start_distance = _distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
         move = action % self.n_moves  # power is the slowest digit (SPEC 10)
         pitch_idx = move % len(kin.pitch_grid_deg)
         yaw = self._yaw_grid[move // len(kin.pitch_grid_deg)]
@@ -346,7 +348,13 @@ class UAVTrackingEnv(EnvBase):
         # (6e-6f) distance constraints plus (6a) E <= E_max (which never binds: SPEC 5).
         violations = self._violations(target_distance) + (meas.transmit_energy > cfg.sensing.e_max_j)
         rw = cfg.reward
-        reward = (-meas.error.clamp_max(rw.error_clip_m) - rw.violation_penalty * violations
+        if rw.mode == "paper":
+            tracking_cost = meas.error.clamp_max(rw.error_clip_m)  # SPEC 9
+        elif rw.mode == "distance":  # [D] diagnostic: mean UAV-target distance (m)
+            tracking_cost = target_distance.mean(-1)
+        else:  # [D] diagnostic "distance_improvement": minus its one-slot decrease (m)
+            tracking_cost = target_distance.mean(-1) - start_distance
+        reward = (-tracking_cost - rw.violation_penalty * violations
                   - rw.energy_weight * meas.transmit_energy)  # SPEC 9
         terminated = (violations > 0) if rw.terminate_on_violation else torch.zeros_like(violations, dtype=torch.bool)
         return self._output(meas, target, violations, clipped.sum(-1), flight_j, reward, terminated.unsqueeze(-1))
