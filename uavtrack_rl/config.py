@@ -208,7 +208,7 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
-ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random")
+ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random", "planner")
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
@@ -218,7 +218,7 @@ TD_LOSSES = ("smooth_l1", "l2", "l1")
 class AlgoConfig:
     """One method (ALGORITHMS.md). Keys a method does not use are ignored by it."""
 
-    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random
+    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random | planner
     gamma: float = 0.9  # Table III
     lr: float = 5.0e-4  # Table III
     hidden_layers: int = 2  # Table III: 2 x 64
@@ -236,6 +236,8 @@ class AlgoConfig:
     eps_start: float = 1.0  # [D] linear epsilon schedule
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
+    oracle: bool = False  # planner: predict the true next target position (analysis only), not the estimate
+    passes: int = 2  # [D] planner: coordinate-descent sweeps over the UAVs per slot (ALGORITHMS.md 5)
 
 
 @dataclass
@@ -375,6 +377,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(0 <= a.eps_end <= a.eps_start <= 1, "algo.eps_start/eps_end", (a.eps_start, a.eps_end),
            "must satisfy 0 <= eps_end <= eps_start <= 1")
     _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
+    _check(a.passes >= 1, "algo.passes", a.passes, "must be >= 1 (coordinate-descent sweeps of the planner)")
     _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
     _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
            "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")

@@ -19,7 +19,7 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
 
-from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
+from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
 from uavtrack_rl.modules import make_q_policies, make_zd_mixer_module, make_zdrl_actor
@@ -142,6 +142,11 @@ def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Al
     return Algorithm("pursuit", PursuitPolicy(env))
 
 
+def build_planner(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """The one-step CRLB-greedy planner (ALGORITHMS.md 5): ``algo.oracle``, ``algo.passes``."""
+    return Algorithm("planner", PlannerPolicy(env, oracle=cfg.oracle, passes=cfg.passes))
+
+
 def build_random(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     return Algorithm("random", RandomPolicy(env))
 
@@ -153,6 +158,7 @@ ALGORITHMS: dict[str, Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]] = 
     "idqn": build_idqn,
     "pursuit": build_pursuit,
     "random": build_random,
+    "planner": build_planner,
 }
 
 
