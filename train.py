@@ -17,8 +17,8 @@ def main(cfg: DictConfig) -> float:
 
     results = run(cfg, HydraConfig.get().runtime.output_dir)
     print(f"final eval: mean error {results['eval']['error_m']:.2f} m, median {results['eval']['error_median_m']:.2f} m, "
-          f"CRLB {results['eval']['crlb_m']:.2f} m | random {results['reference']['random']['error_m']:.2f} m, "
-          f"pursuit {results['reference']['pursuit']['error_m']:.2f} m")
+          f"CRLB {results['eval']['crlb_m']:.2f} m | "
+          + ", ".join(f"{name} {ref['error_m']:.2f} m" for name, ref in results["reference"].items()))
     return results["eval"]["error_m"]
 
 
