@@ -1,0 +1,176 @@
+"""The CRLB planner reference (ALGORITHMS.md 5) and the diagnostic reward modes (env.reward.mode)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from uavtrack_rl.algorithms import PlannerPolicy, PursuitPolicy
+from uavtrack_rl.config import ConfigError
+from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.training import RESULTS, Trainer
+from uavtrack_rl.training.evaluation import evaluate
+
+
+def _env(num_envs=8, overrides=(), seed=0):
+    return make_env(compose_config(list(overrides)), num_envs=num_envs, seed=seed)
+
+
+# --- the planner ---------------------------------------------------------------------------------
+def test_planner_picks_only_allowed_actions_and_full_power():
+    env = _env(32)
+    rollout = env.rollout(env.cfg.episode_slots, PlannerPolicy(env), break_when_any_done=False)
+    action, mask = rollout["agents", "action"], rollout["agents", "action_mask"]
+    assert mask.gather(-1, action.unsqueeze(-1)).all()
+    assert action[..., 1:].max() < env.n_moves  # passive UAVs: moves only
+    assert (action[..., 0] // env.n_moves == len(env.cfg.sensing.power_levels_w) - 1).all()  # p_max
+
+
+def test_planner_honours_a_narrower_mask():
+    env = _env(16)
+    td = env.reset()
+    mask = torch.zeros_like(td["agents", "action_mask"])
+    allowed = torch.tensor([3, 17])  # two moves per UAV; the active UAV's at full power
+    full = (len(env.cfg.sensing.power_levels_w) - 1) * env.n_moves
+    mask[:, 1:, allowed] = True
+    mask[:, 0, full + allowed] = True
+    td["agents", "action_mask"] = mask
+    action = PlannerPolicy(env)(td)["agents", "action"]
+    assert mask.gather(-1, action.unsqueeze(-1)).all()
+    assert torch.isin(action % env.n_moves, allowed).all()
+
+
+def test_planner_is_deterministic_for_a_seed():
+    env = _env(16)
+    _, a = evaluate(PlannerPolicy(env), env, seed=3)
+    _, b = evaluate(PlannerPolicy(env), env, seed=3)
+    assert torch.equal(a["agents", "action"], b["agents", "action"])
+    assert torch.equal(a["next", "error_m"], b["next", "error_m"])
+    _, c = evaluate(PlannerPolicy(env), env, seed=4)
+    assert not torch.equal(a["agents", "action"], c["agents", "action"])
+
+
+def test_planner_predicts_the_geometry_the_env_flies():
+    """Its candidate positions at the chosen moves are where ``env.step`` puts the UAVs (eq. 1)."""
+    env = _env(16)
+    policy = PlannerPolicy(env)
+    td = env.reset()
+    for _ in range(3):
+        obs = td["agents", "observation"]
+        cand, _ = policy.candidates(obs[..., :3] / env.cfg.obs.position_scale, torch.atan2(obs[..., 4], obs[..., 3]))
+        td = policy(td)
+        move = td["agents", "action"] % env.n_moves
+        chosen = cand.gather(2, move.view(*move.shape, 1, 1).expand(*move.shape, 1, 3)).squeeze(2)
+        td = env.step(td)["next"]
+        # the observation round trip (x 1e-3 m^-1 and back) costs float32 rounding only
+        torch.testing.assert_close(chosen, env._uav_pos, atol=1e-3, rtol=0)
+
+
+def test_planner_step_is_the_exact_minimiser_of_its_cost():
+    """The last UAV's move minimises CRLB + penalty x violations given the others' moves."""
+    env = _env(32, ["env.constraints.l_min_m=300"])  # a tight l_min: the penalty term matters
+    policy = PlannerPolicy(env)
+    td = env.reset()
+    for _ in range(5):
+        td = env.step(policy(td))["next"]
+    obs = td["agents", "observation"]
+    cand, _ = policy.candidates(obs[..., :3] / env.cfg.obs.position_scale, torch.atan2(obs[..., 4], obs[..., 3]))
+    choice = policy.plan(td)
+    e, a, u, _ = cand.shape
+    rows = torch.arange(e)
+    plan = cand[rows.unsqueeze(-1), torch.arange(a), choice]  # (E, A, 3)
+    geometry = plan.unsqueeze(1).expand(e, u, a, 3).clone()
+    geometry[:, :, -1] = cand[:, -1]
+    cost = policy.cost(geometry, td["estimate"])  # (E, U), the reference (non-incremental) form
+    torch.testing.assert_close(cost[rows, choice[:, -1]], cost.min(-1).values)
+    assert (cost.min(-1).values >= env.cfg.reward.violation_penalty).any()  # some scenarios pay penalties
+
+
+def test_planner_beats_pursuit_on_crlb_and_oracle_is_no_worse():
+    """s_curve, 32 fixed scenarios: pursuit's mean CRLB 21.8 m, the planner's 13.5 m, oracle 11.8 m."""
+    env = _env(32, ["env=s_curve"])
+    pursuit, _ = evaluate(PursuitPolicy(env), env, seed=0)
+    planner, _ = evaluate(PlannerPolicy(env), env, seed=0)
+    oracle, _ = evaluate(PlannerPolicy(env, oracle=True), env, seed=0)
+    assert planner["crlb_m"] < 0.75 * pursuit["crlb_m"]
+    assert oracle["crlb_m"] <= planner["crlb_m"]
+    assert planner["error_m"] < pursuit["error_m"]
+
+
+def test_planner_run_reports_every_reference(tmp_path):
+    """``algo=planner`` evaluates the same policy as ``reference.planner``: identical metrics."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    Trainer(compose_config(["algo=planner", "preset=smoke"]), tmp_path).train()
+    results = json.loads((tmp_path / RESULTS).read_text())
+    assert set(results["reference"]) == {"random", "pursuit", "planner"}
+    assert results["eval"] == results["reference"]["planner"]
+    events = [p for p in (tmp_path / "tb").rglob("events.out.tfevents*")]
+    tags = set().union(*(EventAccumulator(str(p)).Reload().Tags()["scalars"] for p in events))
+    assert {"reference/planner/error_m", "reference/planner/crlb_m"} <= tags
+
+
+def test_planner_config_errors():
+    with pytest.raises(ConfigError, match="algo.passes"):
+        from uavtrack_rl.config import to_structured, validate_train_config
+
+        validate_train_config(to_structured(compose_config(["algo=planner", "algo.passes=0"])))
+
+
+# --- the diagnostic reward modes ------------------------------------------------------------------
+def _mean_distance(uavs, target):
+    """Mean UAV-target distance written out in plain Python (m)."""
+    return sum(math.dist(u, target) for u in uavs) / len(uavs)
+
+
+@pytest.mark.parametrize("penalty", [0.0, 100.0])
+def test_distance_reward_is_the_mean_uav_target_distance(penalty):
+    env = _env(3, ["env.reward.mode=distance", f"env.reward.violation_penalty={penalty}",
+                   "env.constraints.l_max_m=600"], seed=1)  # l_max 600 m: some slots violate
+    rollout = env.rollout(4, break_when_any_done=False)
+    nxt = rollout["next"]
+    scale = env.cfg.obs.position_scale
+    for i in range(3):
+        for t in range(4):
+            uavs = (nxt["agents", "observation"][i, t, :, :3].double() / scale).tolist()
+            target = nxt["target_position"][i, t].double().tolist()
+            expected = -_mean_distance(uavs, target) - penalty * nxt["violations"][i, t, 0].item()
+            assert nxt["reward"][i, t, 0].item() == pytest.approx(expected, abs=1e-2)
+    assert (nxt["violations"] > 0).any()
+
+
+def test_distance_improvement_reward_is_the_one_slot_decrease():
+    env = _env(3, ["env.reward.mode=distance_improvement", "env.reward.violation_penalty=0"], seed=2)
+    rollout = env.rollout(4, break_when_any_done=False)
+    scale = env.cfg.obs.position_scale
+
+    def mean_distance(td, i):
+        return _mean_distance((td["agents", "observation"][i, :, :3].double() / scale).tolist(),
+                              td["target_position"][i].double().tolist())
+
+    for i in range(3):
+        for t in range(4):
+            before, after = mean_distance(rollout[:, t], i), mean_distance(rollout["next"][:, t], i)
+            assert rollout["next", "reward"][i, t, 0].item() == pytest.approx(before - after, abs=1e-2)
+
+
+def test_default_reward_is_the_paper_reward_bit_for_bit():
+    a = _env(64, seed=5)
+    b = _env(64, ["env.reward.mode=paper"], seed=5)
+    assert a.cfg.reward.mode == "paper"
+    torch.manual_seed(0)
+    ra = a.rollout(10, break_when_any_done=False)
+    torch.manual_seed(0)
+    rb = b.rollout(10, break_when_any_done=False)
+    assert torch.equal(ra["next", "reward"], rb["next", "reward"])
+    rw = a.cfg.reward
+    expected = -ra["next", "error_m"].clamp_max(rw.error_clip_m) - rw.violation_penalty * ra["next", "violations"]
+    assert torch.equal(ra["next", "reward"], expected)
+
+
+def test_reward_mode_config_error():
+    with pytest.raises(ConfigError, match="env.reward.mode"):
+        _env(2, ["env.reward.mode=closeness"])
