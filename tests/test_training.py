@@ -43,9 +43,9 @@ def test_every_method_trains_under_smoke(method, tmp_path):
     assert all(math.isfinite(x) for x in _walk_numbers(on_disk))
     assert math.isfinite(on_disk["eval"]["error_m"]) and math.isfinite(on_disk["eval"]["crlb_m"])
     assert math.isfinite(on_disk["eval"]["reward_sum"])
-    for ref in ("random", "pursuit"):
+    for ref in ("random", "pursuit", "planner"):
         assert math.isfinite(on_disk["reference"][ref]["error_m"])
-    if method not in ("pursuit", "random"):
+    if method not in ("pursuit", "random", "planner"):
         assert results["iterations"] == 2 * _iterations_per_batch(method, ["preset=smoke"])  # 2 batches
         assert results["frames"] == 960
         assert (tmp_path / "checkpoint.pt").exists()

@@ -132,10 +132,23 @@ class ConstraintConfig:
     l_max_m: float = 10000.0
 
 
+REWARD_MODES = ("paper", "distance", "distance_improvement")
+
+
 @dataclass
 class RewardConfig:
-    """Reward (SPEC 9)."""
+    """Reward (SPEC 9): ``-tracking_cost - violation_penalty * violations - energy_weight * E_tx``.
 
+    ``mode`` picks the tracking cost (m). ``paper`` (default): ``min(error, error_clip_m)``.
+    Diagnostics whose optimum is known (close in on the target), never defaults: ``distance``: the
+    UAVs' mean distance to the true target, ``mean_m ||u_m(t+1) - s(t+1)||``;
+    ``distance_improvement``: its change over the slot, ``mean_m ||u_m(t+1) - s(t+1)|| -
+    mean_m ||u_m(t) - s(t)||`` (so the reward is the one-slot decrease). The penalty and energy
+    terms apply in every mode (``violation_penalty=0`` leaves the pure distance); the evaluation
+    metrics stay the paper's, only ``reward_sum`` follows the mode.
+    """
+
+    mode: str = "paper"  # [D] paper | distance | distance_improvement (diagnostics)
     violation_penalty: float = 100.0  # [D] per violated distance constraint per slot
     error_clip_m: float = 1000.0  # [D]
     energy_weight: float = 0.0  # reward units per joule of transmit energy
@@ -196,7 +209,7 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
-ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "mappo", "ippo", "pursuit", "random")
+ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "mappo", "ippo", "pursuit", "random", "planner")
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
@@ -207,7 +220,7 @@ SHAPINGS = ("none", "log_crlb")
 class AlgoConfig:
     """One method (ALGORITHMS.md). Keys a method does not use are ignored by it."""
 
-    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random
+    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random | planner
     gamma: float = 0.9  # Table III
     lr: float = 5.0e-4  # Table III
     hidden_layers: int = 2  # Table III: 2 x 64
@@ -236,6 +249,8 @@ class AlgoConfig:
     entropy_coef: float = 0.01
     critic_coef: float = 1.0
     gae_lambda: float = 0.95
+    oracle: bool = False  # planner: predict the true next target position (analysis only), not the estimate
+    passes: int = 2  # [D] planner: coordinate-descent sweeps over the UAVs per slot (ALGORITHMS.md 5)
 
 
 @dataclass
@@ -340,6 +355,7 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(c.l_max_m > c.l_min_m, f"{p}.constraints.l_min_m", c.l_min_m,
            f"must be < env.constraints.l_max_m={c.l_max_m}")
     r = env.reward
+    _check(r.mode in REWARD_MODES, f"{p}.reward.mode", r.mode, f"must be one of {list(REWARD_MODES)}")
     _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
     _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
@@ -384,6 +400,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.entropy_coef >= 0, "algo.entropy_coef", a.entropy_coef, "must be >= 0")
     _check(a.critic_coef > 0, "algo.critic_coef", a.critic_coef, "must be > 0")
     _check(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must lie in [0, 1]")
+    _check(a.passes >= 1, "algo.passes", a.passes, "must be >= 1 (coordinate-descent sweeps of the planner)")
     _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
     _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
            "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")
