@@ -8,9 +8,10 @@ Prints two tables, then (last line) one JSON object with the figures:
    of ``random``, ``pursuit``, ``planner`` and ``planner`` with ``oracle`` on the evaluation
    scenarios (``evaluate`` with ``--eval-seed``, as every run's ``reference/*``) for each
    ``--episodes`` count;
-2. milliseconds of one policy call (the decision, not the env step) at E = ``--cost-envs``, the
-   minimum and the median over every slot of ``--repeats`` episodes, and the env step beside them
-   as the unit: on a shared machine compare the ratios, not the absolute times.
+2. milliseconds of one policy call (the decision, not the env step) at E = ``--cost-envs``: the
+   wall-clock minimum and median over every slot of ``--repeats`` episodes, and the median CPU
+   time of the calling thread (with ``--threads 1`` the work itself, steadier than wall time on
+   a shared machine), with the env step beside them as the unit: compare ratios, not absolute times.
 """
 
 from __future__ import annotations
@@ -46,27 +47,33 @@ def quality(overrides: list[str], episodes: int, eval_seed: int) -> dict[str, di
 
 
 def cost(overrides: list[str], num_envs: int, repeats: int) -> dict[str, dict[str, float]]:
-    """Milliseconds per call of each policy and of ``env.step`` (min and median over slots)."""
+    """Milliseconds per call of each policy and of ``env.step``: wall min / median, thread-CPU median."""
     env = make_env(compose_config(overrides), num_envs=num_envs, seed=0)
     out = {}
-    step_times = []
+    step_wall, step_cpu = [], []
+
+    def summary(wall: list[float], cpu: list[float]) -> dict[str, float]:
+        wall, cpu = sorted(wall), sorted(cpu)
+        return {"min_ms": 1e3 * wall[0], "median_ms": 1e3 * wall[len(wall) // 2],
+                "cpu_median_ms": 1e3 * cpu[len(cpu) // 2]}
+
     for name, make in POLICIES.items():
         policy = make(env)
-        times = []
+        wall, cpu = [], []
         for ep in range(repeats + 1):  # the first episode warms up
             td = env.reset()
             for _ in range(env.cfg.episode_slots):
-                start = time.perf_counter()
+                w0, c0 = time.perf_counter(), time.thread_time()
                 td = policy(td)
-                mid = time.perf_counter()
+                w1, c1 = time.perf_counter(), time.thread_time()
                 td = env.step(td)["next"]
                 if ep:
-                    times.append(mid - start)
-                    step_times.append(time.perf_counter() - mid)
-        times.sort()
-        out[name] = {"min_ms": 1e3 * times[0], "median_ms": 1e3 * times[len(times) // 2]}
-    step_times.sort()
-    out["env_step"] = {"min_ms": 1e3 * step_times[0], "median_ms": 1e3 * step_times[len(step_times) // 2]}
+                    wall.append(w1 - w0)
+                    cpu.append(c1 - c0)
+                    step_wall.append(time.perf_counter() - w1)
+                    step_cpu.append(time.thread_time() - c1)
+        out[name] = summary(wall, cpu)
+    out["env_step"] = summary(step_wall, step_cpu)
     return out
 
 
@@ -92,11 +99,12 @@ def main() -> None:
                   f"{m['reward_sum']:>11.1f} {m['violation_rate']:>6.3f} {m['failure_rate']:>6.3f}")
     c = cost(args.overrides, args.cost_envs, args.repeats)
     result["cost_ms"] = {str(args.cost_envs): c}
-    unit = c["env_step"]["min_ms"]
+    unit = c["env_step"]["cpu_median_ms"]
     print(f"\nper-slot cost at E={args.cost_envs}, {args.threads} thread(s)")
-    print(f"{'policy':>15} {'min ms':>8} {'median ms':>10} {'min / env step':>15}")
+    print(f"{'policy':>15} {'wall min ms':>12} {'wall median ms':>15} {'CPU median ms':>14} {'CPU / env step':>15}")
     for name, t in c.items():
-        print(f"{name:>15} {t['min_ms']:>8.2f} {t['median_ms']:>10.2f} {t['min_ms'] / unit:>15.2f}")
+        print(f"{name:>15} {t['min_ms']:>12.2f} {t['median_ms']:>15.2f} {t['cpu_median_ms']:>14.2f} "
+              f"{t['cpu_median_ms'] / unit:>15.2f}")
     print(json.dumps(result))
 
 
