@@ -59,10 +59,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
     parser.add_argument("--rows", nargs="+", default=[r for r, _ in ROWS])
-    parser.add_argument("--jobs", type=int, default=1, help="parallel runs (joblib); 1 thread each when > 1")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel runs (joblib)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads per run (1 on a loaded machine)")
     args = parser.parse_args()
     jobs = [(row, m, s) for row in args.rows for m in args.methods for s in args.seeds]
-    threads = 1 if args.jobs > 1 else 2
+    threads = args.threads
     if args.jobs > 1:
         from joblib import Parallel, delayed
 
