@@ -195,7 +195,7 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
-ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "pursuit", "random")
+ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran", "pursuit", "random")
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
@@ -205,7 +205,7 @@ TD_LOSSES = ("smooth_l1", "l2", "l1")
 class AlgoConfig:
     """One method (ALGORITHMS.md). Keys a method does not use are ignored by it."""
 
-    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | pursuit | random
+    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | qtran | pursuit | random
     gamma: float = 0.9  # Table III
     lr: float = 5.0e-4  # Table III
     hidden_layers: int = 2  # Table III: 2 x 64
@@ -215,7 +215,10 @@ class AlgoConfig:
     huber_eta: float = 1.0  # [D]
     mean_mixer: str = "sum"  # ZD-RL: sum (eq. 17) | qmix (DMIX extension)
     mixing_embed_dim: int = 32  # QMIX
-    td_loss: str = "smooth_l1"  # [D] VDN / QMIX / IDQN regression loss: smooth_l1 (Huber, as DQN) | l2 | l1
+    lambda_opt: float = 1.0  # QTRAN: weight of L_opt (Son et al. 2019)
+    lambda_nopt: float = 0.1  # QTRAN: weight of L_nopt (Son et al. 2019)
+    joint_hidden_units: int = 64  # [D] QTRAN: width of Q_jt(s, u) and V_jt(s) (hidden_layers deep; PyMARL: 64)
+    td_loss: str = "smooth_l1"  # [D] VDN / QMIX / IDQN / QTRAN (L_td) regression loss: smooth_l1 (Huber, as DQN) | l2 | l1
     double_q: bool = False  # [D] target argmax with the target network (False) or online (True)
     target_update_episodes: int = 200  # Table III: hard update every 200 finished episodes
     soft_update_tau: Optional[float] = None  # set to use SoftUpdate(tau) every gradient step
@@ -353,6 +356,9 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
     _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
     _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")
+    _check(a.lambda_opt >= 0, "algo.lambda_opt", a.lambda_opt, "must be >= 0")
+    _check(a.lambda_nopt >= 0, "algo.lambda_nopt", a.lambda_nopt, "must be >= 0")
+    _check(a.joint_hidden_units >= 1, "algo.joint_hidden_units", a.joint_hidden_units, "must be >= 1")
     _check(a.td_loss in TD_LOSSES, "algo.td_loss", a.td_loss, f"must be one of {list(TD_LOSSES)}")
     _check(a.target_update_episodes >= 1, "algo.target_update_episodes", a.target_update_episodes, "must be >= 1")
     _check(a.soft_update_tau is None or 0 < a.soft_update_tau <= 1, "algo.soft_update_tau",

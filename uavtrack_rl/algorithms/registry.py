@@ -2,8 +2,9 @@
 
 Library pieces used as they are: TorchRL's ``MultiAgentMLP``, ``QValueModule``, ``EGreedyModule``,
 ``VDNMixer``, ``QMixer``, ``QMixerLoss``, ``DQNLoss``, ``HardUpdate``/``SoftUpdate``. This project
-adds the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss (``uavtrack_rl.modules`` /
-``uavtrack_rl.objectives``) and the scripted reference policies (``uavtrack_rl.algorithms.scripted``).
+adds the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss, QTRAN's networks and loss
+(``uavtrack_rl.modules`` / ``uavtrack_rl.objectives``) and the scripted reference policies
+(``uavtrack_rl.algorithms.scripted``).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from torchrl.objectives.utils import TargetNetUpdater
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import make_q_policies, make_zd_mixer_module, make_zdrl_actor
-from uavtrack_rl.objectives import ZDRLLoss
+from uavtrack_rl.modules import make_q_policies, make_qtran_networks, make_zd_mixer_module, make_zdrl_actor
+from uavtrack_rl.objectives import QTranLoss, ZDRLLoss
 
 GROUP = "agents"
 OBS = (GROUP, "observation")
@@ -138,6 +139,21 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
                      actor.exploration_policy[-1], per_episode)
 
 
+def build_qtran(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
+    """QTRAN-base: per-UAV utilities (they act), ``Q_jt(s, u)`` and ``V_jt(s)`` on the state, ``QTranLoss``."""
+    nets = make_qtran_networks(env.obs_dim, env.observation_spec["state"].shape[-1], env.n_agents, env.n_actions,
+                               env.full_action_spec, eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
+                               annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
+                               depth=cfg.hidden_layers, num_cells=cfg.hidden_units,
+                               joint_num_cells=cfg.joint_hidden_units, group=GROUP, device=env.device)
+    loss = QTranLoss(nets.utility_network, nets.joint_value_network, nets.state_value_network, gamma=cfg.gamma,
+                     lambda_opt=cfg.lambda_opt, lambda_nopt=cfg.lambda_nopt, td_loss=cfg.td_loss,
+                     double_q=cfg.double_q)
+    updater, per_episode = _updater(loss, cfg)
+    return Algorithm(cfg.name, nets.policy, nets.exploration_policy, loss, updater, nets.exploration_policy[-1],
+                     per_episode)
+
+
 def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     return Algorithm("pursuit", PursuitPolicy(env))
 
@@ -151,6 +167,7 @@ ALGORITHMS: dict[str, Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]] = 
     "vdn": build_mixer_method,
     "qmix": build_mixer_method,
     "idqn": build_idqn,
+    "qtran": build_qtran,
     "pursuit": build_pursuit,
     "random": build_random,
 }

@@ -1,4 +1,4 @@
-"""Learning modules: per-agent quantile networks and the ZD mixer (ALGORITHMS.md 1)."""
+"""Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2)."""
 
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
@@ -8,16 +8,20 @@ from uavtrack_rl.modules.quantile import (
     make_q_policies,
     make_zdrl_actor,
 )
+from uavtrack_rl.modules.qtran import JointActionValueNet, QTranNetworks, make_qtran_networks
 from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_module
 
 __all__ = [
+    "JointActionValueNet",
     "MEAN_MIXERS",
     "MaskedQuantileMean",
+    "QTranNetworks",
     "QuantileAgentNet",
     "ZDMixer",
     "ZDRLActor",
     "make_agents_action_spec",
     "make_q_policies",
+    "make_qtran_networks",
     "make_zd_mixer_module",
     "make_zdrl_actor",
 ]
