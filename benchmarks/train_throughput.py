@@ -20,7 +20,7 @@ from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.training.trainer import BUFFER_KEYS
 
-METHODS = ("zdrl", "vdn", "qmix", "idqn")
+METHODS = ("zdrl", "vdn", "qmix", "idqn", "qtran")
 
 
 def bench(method: str, updates: int, batch_size: int, num_envs: int, batches: int) -> dict[str, float]:
@@ -77,6 +77,9 @@ def main() -> None:
         print(f"{method:>7} {1e3 * r['s_per_update']:>10.2f} {r['frames_per_s']:>13,.0f}")
     if "zdrl" in results and "vdn" in results:
         print(f"ZD-RL / VDN time per update: {results['zdrl']['s_per_update'] / results['vdn']['s_per_update']:.2f}")
+    if "zdrl" in results and "qtran" in results:  # paper Table IV: 0.0079 / 0.0090 = 0.88
+        print(f"QTRAN / ZD-RL time per update: "
+              f"{results['qtran']['s_per_update'] / results['zdrl']['s_per_update']:.2f} (paper 0.88)")
     print(json.dumps(results))
 
 

@@ -1,7 +1,7 @@
 """Learning improves on random with a CI-sized, seeded budget (``preset=ci_learn``, s_curve).
 
-The bar (issue 3): ZD-RL and VDN each cut the mean evaluation error by at least 20 % relative to
-the random policy on the same evaluation scenarios. Pursuit's figure is printed beside them.
+The bar (issues 3 and 6): ZD-RL, VDN and QTRAN each cut the mean evaluation error by at least 20 %
+relative to the random policy on the same evaluation scenarios. Pursuit's figure is printed beside them.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from uavtrack_rl.training import Trainer
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["zdrl", "vdn"])
+@pytest.mark.parametrize("method", ["zdrl", "vdn", "qtran"])
 def test_learning_beats_random_by_20_percent(method, tmp_path):
     results = Trainer(compose_config([f"algo={method}", "preset=ci_learn"]), tmp_path).train()
     random_err = results["reference"]["random"]["error_m"]

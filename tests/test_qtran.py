@@ -347,6 +347,17 @@ def test_joint_network_reads_the_one_hot_joint_action():
         net.mlp[0].bias.zero_()
     value = net(torch.zeros(3, 2), torch.tensor([[0, 0], [1, 2], [2, 1]]))
     torch.testing.assert_close(value, torch.tensor([[11.0], [32.0], [23.0]]))
+    # the column gather equals the MLP on the explicit [s, one-hot joint action] input, values and gradients
+    torch.manual_seed(0)
+    net = JointActionValueNet(state_dim=STATE, n_agents=A, n_actions=U)
+    state, action = torch.randn(64, STATE), torch.randint(U, (64, A))
+    explicit = net.mlp(torch.cat([state, torch.nn.functional.one_hot(action, U).float().flatten(-2)], -1))
+    gathered = net(state, action)
+    torch.testing.assert_close(gathered, explicit)
+    params = list(net.parameters())
+    for g_gathered, g_explicit in zip(torch.autograd.grad(gathered.square().sum(), params),
+                                      torch.autograd.grad(explicit.square().sum(), params), strict=True):
+        torch.testing.assert_close(g_gathered, g_explicit)
 
 
 @pytest.mark.parametrize("override, key", [

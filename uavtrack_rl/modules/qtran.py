@@ -35,8 +35,11 @@ __all__ = ["JointActionValueNet", "QTranNetworks", "make_qtran_networks"]
 class JointActionValueNet(nn.Module):
     """``Q_jt(s, u)``: an MLP on the state and the one-hot joint action, ``(*B, S), (*B, A) -> (*B, 1)``.
 
-    The input is ``[s, one_hot(u_1), ..., one_hot(u_A)]`` of size ``S + A * U``; padded actions an
-    agent never takes are inputs that stay 0.
+    The input is ``x = [s, one_hot(u_1), ..., one_hot(u_A)]`` of size ``S + A * U``; padded actions
+    an agent never takes are inputs that stay 0. The first layer's product with the one-hot part is
+    a sum of weight columns, ``W x = W_s s + sum_m W[:, S + m U + u_m]``, and is computed so (one
+    gather of ``A`` columns per sample instead of an ``S + A * U``-wide input): the same numbers as
+    ``self.mlp(x)`` up to float rounding.
 
     Args:
         state_dim: ``S``.
@@ -51,8 +54,12 @@ class JointActionValueNet(nn.Module):
 
     Examples:
         >>> net = JointActionValueNet(state_dim=30, n_agents=5, n_actions=100)
-        >>> net(torch.zeros(32, 30), torch.zeros(32, 5, dtype=torch.long)).shape
+        >>> state, action = torch.randn(32, 30), torch.randint(100, (32, 5))
+        >>> net(state, action).shape
         torch.Size([32, 1])
+        >>> one_hot = F.one_hot(action, 100).float().flatten(-2)
+        >>> torch.allclose(net(state, action), net.mlp(torch.cat([state, one_hot], -1)), atol=1e-5)
+        True
     """
 
     def __init__(
@@ -75,8 +82,15 @@ class JointActionValueNet(nn.Module):
         """``state`` ``(*B, S)``, ``action`` ``(*B, A)`` int64 -> ``Q_jt`` ``(*B, 1)``."""
         if action.shape[-1] != self.n_agents:
             raise ValueError(f"JointActionValueNet expected actions (*B, {self.n_agents}), got {tuple(action.shape)}.")
-        joint_one_hot = F.one_hot(action, self.n_actions).to(state.dtype).flatten(-2)  # (*B, A * U)
-        return self.mlp(torch.cat([state, joint_one_hot], dim=-1))
+        first, *rest = self.mlp
+        weight_state, weight_action = first.weight[:, : self.state_dim], first.weight[:, self.state_dim :]
+        agent_offset = torch.arange(self.n_agents, device=action.device) * self.n_actions
+        columns = (action + agent_offset).reshape(-1)  # column of one_hot(u_m) in x, per sample and agent
+        action_part = weight_action.t().contiguous().index_select(0, columns)  # (B' A, H)
+        hidden = F.linear(state, weight_state, first.bias) + action_part.view(*action.shape, -1).sum(-2)
+        for layer in rest:
+            hidden = layer(hidden)
+        return hidden
 
 
 class QTranNetworks(NamedTuple):
