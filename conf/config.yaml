@@ -4,6 +4,7 @@ defaults:
   - base_config
   - _self_
   - env: s_curve
+  - localization: tswls
   - channel: paper
   - algo: zdrl
   - preset: quick

@@ -21,6 +21,7 @@ TRAJECTORIES = ("line", "c_curve", "s_curve", "random")
 NOISE_MODELS = ("range_sum", "bistatic", "fixed_snr")
 INIT_MODES = ("ball", "distance")
 YAW_MODES = ("relative", "absolute")
+LOCALIZATIONS = ("tswls", "ml", "tracking")
 
 
 class ConfigError(ValueError):
@@ -154,10 +155,20 @@ class ObsConfig:
 
 @dataclass
 class LocalizationConfig:
-    """TSWLS at the BS (SPEC 6)."""
+    """The BS's estimator (SPEC 6; the ``localization`` config group). Keys an estimator does not
+    use are ignored by it. The BS uses the UAVs' reported positions, the range sums and their
+    variance model, and its own past estimates; never the true target."""
 
-    refine_steps: int = 0
-    stage2: bool = True
+    name: str = "tswls"  # [D] tswls (the paper) | ml (robust per-slot ML, SPEC 6.5) | tracking (CV filter)
+    refine_steps: int = 0  # tswls: Gauss-Newton steps after stage 2
+    stage2: bool = True  # tswls
+    ml_max_steps: int = 3  # ml, tracking: Levenberg-Marquardt steps per candidate
+    ml_step_tol_m: float = 1.0e-3  # ml, tracking: convergence tolerance on the last step
+    residual_gate_prob: float = 0.999  # ml, tracking: chi-square gate (M - 3 dof) on the weighted residual
+    motion_scale_m: float = 20.0  # ml, tracking: length scale of the motion term of the candidate choice
+    accel_psd_m2ps3: float = 5.0  # tracking: acceleration PSD q of the constant-velocity model
+    initial_speed_std_mps: float = 10.0  # tracking: prior std of each velocity component of a new track
+    max_position_std_m: float = 1000.0  # tracking: prior std of each position component of a new track
 
 
 @dataclass
@@ -333,8 +344,16 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     o = env.obs
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
-    _check(env.localization.refine_steps >= 0, f"{p}.localization.refine_steps",
-           env.localization.refine_steps, "must be >= 0")
+    loc = env.localization
+    _check(loc.name in LOCALIZATIONS, f"{p}.localization.name", loc.name,
+           f"must be one of {list(LOCALIZATIONS)} (choose with localization=NAME)")
+    _check(loc.refine_steps >= 0, f"{p}.localization.refine_steps", loc.refine_steps, "must be >= 0")
+    _check(loc.ml_max_steps >= 1, f"{p}.localization.ml_max_steps", loc.ml_max_steps, "must be >= 1")
+    _check(0.0 < loc.residual_gate_prob < 1.0, f"{p}.localization.residual_gate_prob",
+           loc.residual_gate_prob, "must lie in (0, 1)")
+    for key in ("ml_step_tol_m", "motion_scale_m", "accel_psd_m2ps3", "initial_speed_std_mps",
+                "max_position_std_m"):
+        _check(getattr(loc, key) > 0, f"{p}.localization.{key}", getattr(loc, key), "must be > 0")
     ch = channel
     _check(ch.los_x > 0 and ch.los_y > 0, "channel.los_x/los_y", (ch.los_x, ch.los_y), "must both be > 0")
     _check(ch.shadow_var_los_db2 >= 0 and ch.shadow_var_nlos_db2 >= 0, "channel.shadow_var_*_db2",

@@ -20,7 +20,8 @@ from torchrl.envs import EnvBase
 
 from uavtrack_rl.config import ChannelConfig, EnvConfig, validate_env_config
 from uavtrack_rl.envs.placement import sample_start
-from uavtrack_rl.localization import crlb_rmse, tswls
+from uavtrack_rl.localization import CVCovariance, TrackState, crlb_rmse, tswls
+from uavtrack_rl.localization import init_track, ml_localize, pcrlb_init, pcrlb_step, position_rmse, track_step
 from uavtrack_rl.sim import (
     bs_link,
     capped_speed,
@@ -60,6 +61,8 @@ class Measurement(NamedTuple):
     outage: Tensor  # (n, M) bool, report missed the deadline
     failed: Tensor  # (n,) bool, TSWLS ill-conditioned or < 4 ranges reached the BS
     transmit_energy: Tensor  # (n,) active UAV's transmit energy this slot (J)
+    track: Tensor  # (n, 27) packed TrackState of localization=tracking (float64); (n, 0) otherwise
+    pcrlb_cov: Tensor  # (n, 21) packed posterior-CRLB covariance of localization=tracking; (n, 0) otherwise
 
 
 class UAVTrackingEnv(EnvBase):
@@ -76,7 +79,8 @@ class UAVTrackingEnv(EnvBase):
       ``done``/``terminated``/``truncated`` ``(E, 1)`` (the end at V slots is a truncation);
     - per-slot info: ``target_position``, ``estimate``, ``error_m``, ``crlb_m``, ``snr_db``,
       ``bs_snr_db``, ``outage``, ``localization_failed``, ``violations``, ``altitude_violations``,
-      ``transmit_energy_j``, ``("agents", "flight_energy_j")``, ``step_count``.
+      ``transmit_energy_j``, ``("agents", "flight_energy_j")``, ``step_count``; with
+      ``localization.name = tracking`` also ``pcrlb_m`` (the posterior CRLB of the filter's model).
 
     Args:
         env_cfg: :class:`uavtrack_rl.config.EnvConfig`.
@@ -158,6 +162,8 @@ class UAVTrackingEnv(EnvBase):
             violations=real(1), altitude_violations=real(1), transmit_energy_j=real(1),
             step_count=Unbounded(shape=(e, 1), device=dev, dtype=torch.long),
             shape=(e,), device=dev)
+        if self.cfg.localization.name == "tracking":
+            self.full_observation_spec["pcrlb_m"] = real(1)
         self.full_action_spec = Composite(
             agents=Composite(
                 action=Categorical(u, shape=(e, a), device=dev, dtype=torch.long,
@@ -230,16 +236,52 @@ class UAVTrackingEnv(EnvBase):
         outage = link.outage
         # [D] a dropped report gets no weight; with < 4 reports the BS keeps its previous estimate.
         bs_variance = torch.where(outage, variance * _DROPPED_VARIANCE_SCALE, variance)
-        sol = tswls(active, passive, range_sums, bs_variance, refine_steps=cfg.localization.refine_steps,
-                    fallback=previous, stage2=cfg.localization.stage2)
+        estimate, failed, track, pcrlb_cov = self._localize(active, passive, range_sums, bs_variance,
+                                                            previous, target)
         too_few = (~outage).sum(dim=-1) < 4
-        estimate = sol.position
-        if previous is not None:
+        if previous is not None and track.shape[-1] == 0:  # a filter keeps its prediction instead
             estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
         error = _distance(estimate, target)
         crlb = crlb_rmse(target, active, passive, variance)
         return Measurement(range_sums, estimate, error, crlb, snr_db, link.snr_db, outage,
-                           sol.failed | too_few, tx_energy)
+                           failed | too_few, tx_energy, track, pcrlb_cov)
+
+    def _localize(self, active: Tensor, passive: Tensor, range_sums: Tensor, bs_variance: Tensor,
+                  previous: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The BS's estimate (SPEC 6, ``localization.name``) for ``n`` scenarios.
+
+        ``previous`` is None at a reset (the measured rows start an episode), else the previous
+        estimate of every scenario. The estimators see only what the BS receives; ``target``
+        (the truth) feeds the posterior CRLB of ``tracking`` alone, like ``crlb_rmse``. Returns
+        the estimate ``(n, 3)``, the failure flag ``(n,)``, the packed filter state ``(n, 27)``
+        and posterior-CRLB covariance ``(n, 21)`` (``(n, 0)`` for the per-slot estimators).
+        """
+        loc = self.cfg.localization
+        none = range_sums.new_zeros(range_sums.shape[0], 0)
+        if loc.name == "tswls":
+            sol = tswls(active, passive, range_sums, bs_variance, refine_steps=loc.refine_steps,
+                        fallback=previous, stage2=loc.stage2)
+            return sol.position, sol.failed, none, none
+        ml = dict(max_steps=loc.ml_max_steps, gate_prob=loc.residual_gate_prob,
+                  motion_scale_m=loc.motion_scale_m, step_tol_m=loc.ml_step_tol_m)
+        if loc.name == "ml":
+            sol = ml_localize(active, passive, range_sums, bs_variance, previous=previous, **ml)
+            return sol.position, sol.failed, none, none
+        prior = dict(initial_speed_std_mps=loc.initial_speed_std_mps, max_position_std_m=loc.max_position_std_m)
+        bound = dict(transmitter=active, receivers=passive, range_variances=bs_variance)
+        dt = self.cfg.kinematics.dt_s
+        if previous is None:  # a new track from the robust per-slot estimate (SPEC 6.5)
+            per = ml_localize(active, passive, range_sums, bs_variance, **ml)
+            track = init_track(per.position, per.fisher, **prior)
+            position, failed = per.position, per.failed
+            pcrlb = pcrlb_init(target, **bound, **prior)
+        else:
+            out = track_step(TrackState.unpack(self._last.track), active, passive, range_sums, bs_variance,
+                             dt_s=dt, accel_psd=loc.accel_psd_m2ps3, **prior, **ml)
+            track, position, failed = out.state, out.position, out.failed
+            pcrlb = pcrlb_step(CVCovariance.unpack(self._last.pcrlb_cov), target, **bound, dt_s=dt,
+                               accel_psd=loc.accel_psd_m2ps3)
+        return position, failed, track.pack(), pcrlb.pack()
 
     def _observation(self) -> Tensor:
         """``(E, A, obs_dim)`` per-agent observations (SPEC 10) from the state buffers."""
@@ -281,6 +323,8 @@ class UAVTrackingEnv(EnvBase):
             "altitude_violations": altitude.to(self.dtype).unsqueeze(-1),
             "transmit_energy_j": meas.transmit_energy.unsqueeze(-1),
             "step_count": self._t.unsqueeze(-1).clone(),
+            **({"pcrlb_m": position_rmse(CVCovariance.unpack(meas.pcrlb_cov)).to(self.dtype).unsqueeze(-1)}
+               if meas.pcrlb_cov.shape[-1] else {}),
             "terminated": terminated, "truncated": truncated, "done": terminated | truncated,
         }
         if reward is not None:
