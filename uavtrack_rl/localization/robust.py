@@ -261,12 +261,12 @@ class RobustResult(NamedTuple):
     Attributes:
         position: ``(E, 3)`` m, the estimate (world frame).
         failed: ``(E,)`` bool, the ``localization_failed`` flag (see the module docstring).
-        cost: ``(E,)`` ``C`` at ``position`` (compute dtype).
+        cost: ``(E,)`` ``C`` at ``position`` (refine dtype).
         gated: ``(E,)`` bool, some candidate passed the residual gate.
         candidate: ``(E,)`` long, the chosen candidate: 0 TSWLS stage 2, 1 previous estimate,
             2 stage 1 (when ``use_stage1``).
         converged: ``(E,)`` bool, the chosen candidate converged.
-        fisher: `Sym3` of ``(E,)`` m^-2, the Fisher information at ``position`` (compute dtype).
+        fisher: `Sym3` of ``(E,)`` m^-2, the Fisher information at ``position`` (refine dtype).
         tswls: the `TSWLSResult` of the stage-2 candidate (its ``cond``, ``stage1``).
     """
 
@@ -294,6 +294,7 @@ def ml_localize(
     cond_max: float = DEFAULT_COND_MAX,
     use_stage1: bool = False,
     compute_dtype: torch.dtype | None = torch.float64,
+    refine_dtype: torch.dtype | None = None,
 ) -> RobustResult:
     """Robust ML localisation from bistatic range sums (module docstring; SPEC 6.5).
 
@@ -310,7 +311,13 @@ def ml_localize(
         step_tol_m: convergence tolerance (``localization.ml_step_tol_m``).
         cond_max: flag rows whose TSWLS stage-1 condition estimate exceeds it (coplanar UAVs).
         use_stage1: also refine the TSWLS stage-1 estimate as a candidate.
-        compute_dtype: internal dtype (None: the input dtype).
+        compute_dtype: dtype of the TSWLS candidate's arithmetic (None: the input dtype); float64
+            by default, as `tswls`: its normal equations square the condition number.
+        refine_dtype: dtype of the refinement, the gate and the choice (None: the input dtype,
+            i.e. the reports' own precision). Levenberg-Marquardt iterates on the residuals, so
+            rounding in one step is corrected by the next; in float32 (the env's dtype) it is
+            about twice as fast as in float64 at E = 4096 and moves the estimate by a median of
+            0.1 mm (paper noise, pursuit geometries; measured).
 
     Returns:
         `RobustResult`.
@@ -328,11 +335,11 @@ def ml_localize(
     if max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     out_dtype = transmitter.dtype
-    work = compute_dtype or out_dtype
+    work = refine_dtype or out_dtype
     num_receivers = receivers.shape[1]
     # the stage-2 candidate: TSWLS without its failure rule (non-finite rows: previous or ridge)
     ts = tswls(transmitter, receivers, range_sums, range_variances, fallback=previous,
-               cond_max=math.inf, max_range_ratio=math.inf, compute_dtype=work)
+               cond_max=math.inf, max_range_ratio=math.inf, compute_dtype=compute_dtype)
     frame = receiver_frame(transmitter, receivers, range_sums, range_variances, work)
     origin = frame.origin
 

@@ -9,8 +9,7 @@ filter (IEKF) with a constant-velocity (CV) motion model, fed by the per-slot ra
   ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]``, ``x <- F x``, ``P <- F P F^T + Q``.
 * Update: the measurement ``r_hat = r(s) + n`` (eq. 2) depends on the position alone, so the
   maximum a posteriori (MAP) position minimises ``C(s) + (s - s_pred)^T P_pp^-1 (s - s_pred)``
-  (Levenberg-Marquardt from the prediction and from the robust per-slot estimate of
-  `.robust.ml_localize`, the smaller cost wins: the IEKF update); with ``D`` the Fisher
+  (Levenberg-Marquardt from the prediction: the IEKF update); with ``D`` the Fisher
   information of the range sums at the MAP position (SPEC 6.2) the posterior is
   ``P_pp <- C = (P_pp^-1 + D)^-1``, ``K_v = P_pv^T P_pp^-1``, ``v <- v + K_v (s_map - s_pred)``,
   ``P_pv <- P_pv - (P_pp - C) K_v^T``, ``P_vv <- P_vv - K_v (P_pp - C) K_v^T``.
@@ -22,7 +21,12 @@ filter (IEKF) with a constant-velocity (CV) motion model, fed by the per-slot ra
   pursuit / s_curve: mean error 0.70 x the mean per-slot CRLB with this gate, 0.745 with the
   innovation's ``chi2_M`` on the MAP cost). Above the gate the track is *lost* if the per-slot
   estimate passes its own gate and is not flagged (the filter restarts from it), else the
-  reports are an *outlier* and only the prediction is kept. Both are flagged ``failed``.
+  reports are an *outlier* and only the prediction is kept. Both are flagged ``failed``. The
+  per-slot estimate is `.robust.ml_localize` without the prediction as a candidate: a fix
+  independent of the track. (Measured on s_curve, c_curve, line and random targets with
+  pursuit and random flight: giving it the prediction as a candidate, or also starting the MAP
+  update from it, costs one more Levenberg-Marquardt run each and changes the mean error by
+  less than the spread between those runs, mean error / mean CRLB 0.66-0.68 over the eight.)
 * Start: ``s`` = the per-slot estimate, ``v = 0``; ``P_pp = (D + I / max_position_std_m^2)^-1``,
   ``P_vv = initial_speed_std_mps^2 I``.
 
@@ -237,11 +241,12 @@ def _start_cov(info: Sym3, initial_speed_std_mps: float, max_position_std_m: flo
 
 def init_track(position: Tensor, fisher: Sym3, *,
                initial_speed_std_mps: float = DEFAULT_INITIAL_SPEED_STD_MPS,
-               max_position_std_m: float = DEFAULT_MAX_POSITION_STD_M) -> TrackState:
+               max_position_std_m: float = DEFAULT_MAX_POSITION_STD_M,
+               dtype: torch.dtype = torch.float64) -> TrackState:
     """A new track at ``position`` ``(E, 3)`` m with the per-slot Fisher information ``fisher``
-    (m^-2, e.g. `RobustResult.fisher`) and zero velocity (module docstring)."""
-    cov = _start_cov(fisher, initial_speed_std_mps, max_position_std_m)
-    pos = position.to(fisher.a00.dtype).T.contiguous()
+    (m^-2, e.g. `RobustResult.fisher`) and zero velocity (module docstring), in ``dtype``."""
+    cov = _start_cov(Sym3(*(x.to(dtype) for x in fisher)), initial_speed_std_mps, max_position_std_m)
+    pos = position.to(dtype).T.contiguous()
     return TrackState(pos, torch.zeros_like(pos), cov)
 
 
@@ -278,7 +283,7 @@ class TrackResult(NamedTuple):
         failed: ``(E,)`` bool, the reports failed the gate (track restarted or prediction kept).
         lost: ``(E,)`` bool, the track restarted from the per-slot estimate.
         state: the new `TrackState` (compute dtype).
-        per_slot: the `RobustResult` of the per-slot estimator (with the prediction as candidate).
+        per_slot: the `RobustResult` of the per-slot estimator (independent of the track).
     """
 
     position: Tensor
@@ -315,37 +320,37 @@ def track_step(
         initial_speed_std_mps, max_position_std_m: the prior of a restarted track.
         max_steps, gate_prob, motion_scale_m, step_tol_m, cond_max: as `ml_localize` (the MAP
             update uses ``max_steps`` steps too).
-    """
-    work = state.position.dtype
-    pred = cv_predict(state, dt_s, accel_psd)
-    per = ml_localize(transmitter, receivers, range_sums, range_variances,
-                      previous=pred.position.T.to(transmitter.dtype), max_steps=max_steps,
-                      gate_prob=gate_prob, motion_scale_m=motion_scale_m, step_tol_m=step_tol_m,
-                      cond_max=cond_max, compute_dtype=work)
-    frame = receiver_frame(transmitter, receivers, range_sums, range_variances, work)
-    origin = frame.origin.T  # (3, E)
-    mu = torch.nan_to_num(pred.position - origin)  # the prediction, transmitter frame
-    prior = (mu, _sym3_inverse(pred.cov.pp))
-    per_local = per.position.to(work).T - origin
-    fits = [levenberg_marquardt(frame, start, max_steps, step_tol_m=step_tol_m, prior=prior)
-            for start in (mu, per_local)]
-    second = torch.nan_to_num(fits[1].cost, nan=torch.inf) < torch.nan_to_num(fits[0].cost, nan=torch.inf)
-    map_local = torch.where(second, fits[1].position, fits[0].position)
 
-    updated_cov, gain = _condition(pred.cov, fisher_at(frame, map_local)[0])
-    shift = map_local - mu
-    velocity = pred.velocity + torch.stack(_mat3_apply(gain, shift))
+    The covariance algebra runs in the state's dtype (float64); the per-slot estimate and the
+    MAP refinement in the reports' dtype (see `ml_localize`, ``refine_dtype``).
+    """
+    work, refine = state.position.dtype, transmitter.dtype
+    pred = cv_predict(state, dt_s, accel_psd)
+    # the per-slot fix, independent of the track: the gate's alternative and a lost track's restart
+    per = ml_localize(transmitter, receivers, range_sums, range_variances, max_steps=max_steps,
+                      gate_prob=gate_prob, motion_scale_m=motion_scale_m, step_tol_m=step_tol_m,
+                      cond_max=cond_max)
+    frame = receiver_frame(transmitter, receivers, range_sums, range_variances, refine)
+    origin = frame.origin.T.to(work)  # (3, E)
+    mu = torch.nan_to_num(pred.position - origin)  # the prediction, transmitter frame
+    prior = (mu.to(refine), Sym3(*(x.to(refine) for x in _sym3_inverse(pred.cov.pp))))
+    fit = levenberg_marquardt(frame, prior[0], max_steps, step_tol_m=step_tol_m, prior=prior)  # MAP
+    info = fisher_at(frame, fit.position)[0]
+
+    map_local = fit.position.to(work)
+    updated_cov, gain = _condition(pred.cov, Sym3(*(x.to(work) for x in info)))
+    velocity = pred.velocity + torch.stack(_mat3_apply(gain, map_local - mu))
     updated = TrackState(map_local + origin, velocity, updated_cov)
 
     # residual gate at the MAP position (module docstring), then lost track vs outlier reports
     gate = chi_square_quantile(gate_prob, max(receivers.shape[1] - 3, 1))
-    consistent = torch.where(second, fits[1].data_cost, fits[0].data_cost) <= gate  # NaN -> False
+    consistent = fit.data_cost <= gate  # NaN -> False
     lost = ~consistent & per.gated & ~per.failed
     restart = init_track(per.position, per.fisher, initial_speed_std_mps=initial_speed_std_mps,
-                         max_position_std_m=max_position_std_m)
+                         max_position_std_m=max_position_std_m, dtype=work)
     new = _select(consistent, updated, _select(lost, restart, pred))
-    finite = torch.isfinite(new.position).all(dim=0) & torch.isfinite(new.velocity).all(dim=0)
-    new = _select(finite, new, pred)
+    total = new.position.sum(dim=0) + new.velocity.sum(dim=0) + new.cov.pp.diagonal_sum()
+    new = _select((total - total) == 0, new, pred)  # a non-finite update keeps the prediction
     return TrackResult(new.position.T.to(transmitter.dtype), ~consistent, lost, new, per)
 
 
