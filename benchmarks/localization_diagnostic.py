@@ -11,7 +11,7 @@ prints (see `uavtrack_rl.localization.diagnostics.localization_report`):
 1. the error table: mean, median, mean per-slot CRLB, mean error / mean CRLB, quantiles of
    error / CRLB, outlier slots (error > 5 x CRLB) and flagged slots with their shares of the summed
    error, and the mean posterior CRLB (``tracking`` only);
-2. where the outliers come from (flagged, second minimum, solver; TSWLS stage 1 already an outlier;
+2. where the outliers come from (flagged, second minimum, better fit missed; TSWLS stage 1 already an outlier;
    outlier rate by geometry condition, range and fallback age);
 3. the env step's cost at ``--cost-envs`` scenarios per estimator, measured in one process with the
    estimators interleaved (medians; the ratio to ``tswls`` is the figure to compare: this machine's
@@ -152,7 +152,7 @@ def main() -> None:
                   f"| {_pct(rep['flagged']['slots'])}, {_pct(rep['flagged']['error_share'])} | {pcrlb} |")
 
     print("\n### Where the outliers come from (shares of the outlier slots)\n")
-    print("| policy | estimator | flagged | second minimum | solver | TSWLS stage 1 already an outlier "
+    print("| policy | estimator | flagged | second minimum | better fit missed | TSWLS stage 1 already an outlier "
           "| minimum nearest the truth is an outlier | outlier rate by stage-1 condition "
           f"({', '.join(b['bin'] for b in next(iter(result['rows'].values()))['by_condition'])}) "
           f"| by mean range ({', '.join(b['bin'] for b in next(iter(result['rows'].values()))['by_range'])}) "
@@ -164,7 +164,7 @@ def main() -> None:
         rates = " / ".join(_pct(b["outlier_rate"]) for b in rep["by_condition"])
         ranges = " / ".join(_pct(b["outlier_rate"]) for b in rep["by_range"])
         ages = " / ".join(_pct(b["error_share"]) for b in rep["by_fallback_age"])
-        print(f"| {policy} | {est} | {_pct(src['flagged'])} | {_pct(src['second_minimum'])} | {_pct(src['solver'])} "
+        print(f"| {policy} | {est} | {_pct(src['flagged'])} | {_pct(src['second_minimum'])} | {_pct(src['better_fit_missed'])} "
               f"| {_pct(src['stage1_already_outlier'])} | {_pct(src['truth_minimum_is_outlier'])} "
               f"| {rates} | {ranges} | {ages} |")
 

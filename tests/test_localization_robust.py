@@ -32,6 +32,7 @@ from uavtrack_rl.localization import (
     track_step,
     tswls,
 )
+from uavtrack_rl.localization.diagnostics import SlotRecord, fallback_age, localization_report
 from uavtrack_rl.localization.robust import levenberg_marquardt, receiver_frame
 from uavtrack_rl.training.evaluation import evaluate
 
@@ -252,7 +253,37 @@ def test_filter_is_finite_through_a_missed_report(kind):
         assert failed[7].item() == 1.0 and failed[8:].max().item() < 0.05
 
 
-# --- 3. the config group in the env ---------------------------------------------------------------
+# --- 3. the diagnostic ------------------------------------------------------------------------------
+
+
+def test_fallback_age_counts_flagged_runs():
+    failed = torch.tensor([[False, True, True, False, True], [True, True, True, True, False]])
+    expected = torch.tensor([[0, 1, 2, 0, 1], [1, 2, 3, 4, 0]])
+    assert torch.equal(fallback_age(failed), expected)
+
+
+def test_localization_report_shares_add_up():
+    target, tx, rx, r, var, gen = _paper_batch(num=2048, seed=2)
+    crlb = crlb_rmse(target, tx, rx, var)
+    ts = tswls(tx, rx, r, var)
+    failed = ts.failed.view(64, 32)
+    record = SlotRecord(tx, rx, r, var, previous=target, estimate=ts.position, failed=ts.failed,
+                        fallback_age=fallback_age(failed).flatten(), target=target, crlb=crlb)
+    rep = localization_report(record)
+    error = (ts.position - target).norm(dim=-1)
+    assert rep["error_mean_m"] == pytest.approx(error.mean().item())
+    assert rep["outliers"]["slots"] == pytest.approx((error > 5 * crlb).double().mean().item())
+    assert 0 < rep["outliers"]["slots"] < 0.2
+    src = rep["sources"]
+    assert src["flagged"] + src["second_minimum"] + src["better_fit_missed"] == pytest.approx(1.0)
+    for key in ("by_condition", "by_range", "by_fallback_age"):
+        for field in ("slots", "outlier_share", "error_share"):
+            assert sum(b[field] for b in rep[key]) == pytest.approx(1.0), (key, field)
+    exact = localization_report(record._replace(estimate=target))  # the truth: no outlier at all
+    assert exact["error_mean_m"] == 0.0 and exact["outliers"]["slots"] == 0.0
+
+
+# --- 4. the config group in the env ---------------------------------------------------------------
 
 
 def _env(num_envs, overrides, seed=0):

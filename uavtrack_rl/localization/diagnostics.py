@@ -13,8 +13,9 @@ and, for the diagnosis only, the truth) and reports
   age* (how many slots in a row the estimate has been flagged), and whether the outlier is a
   *second minimum*: the estimate fits the reports at least as well (weighted residual ``C``) as
   the minimum nearest the truth (found by Levenberg-Marquardt started at the truth: an oracle,
-  for this diagnosis only), so that no per-slot estimator could tell them apart, or a *solver*
-  outlier, which a better per-slot solver can fix.
+  for this diagnosis only), so that no per-slot estimator could tell them apart, or a *better fit
+  missed*: the minimum nearest the truth fits better, and the solver did not reach it or the
+  choice between candidates passed it over (a better per-slot estimator can fix those).
 
 Everything is batched over the slots ``N = E x V``.
 """
@@ -136,7 +137,7 @@ def localization_report(record: SlotRecord, *, outlier_factor: float = DEFAULT_O
     report["sources"] = {
         "flagged": ((outlier & record.failed).sum() / n_out).item(),
         "second_minimum": ((second_minimum & ~record.failed).sum() / n_out).item(),
-        "solver": ((outlier & ~second_minimum & ~record.failed).sum() / n_out).item(),
+        "better_fit_missed": ((outlier & ~second_minimum & ~record.failed).sum() / n_out).item(),
         "stage1_already_outlier": ((outlier & stage1_outlier).sum() / n_out).item(),
         "truth_minimum_is_outlier": ((outlier & oracle_far).sum() / n_out).item(),
     }
