@@ -1,7 +1,8 @@
 """Positioning error against the physical limit, per BS estimator and policy (issue 11).
 
 Run: ``python benchmarks/localization_diagnostic.py [--env s_curve] [--envs 512]
-[--policies random pursuit] [--estimators tswls tswls_gn3 ml tracking] [--cost-envs 4096]``.
+[--policies random pursuit] [--estimators tswls tswls_gn3 ml tracking] [--cost-envs 4096]
+[--overrides env.localization.ml_max_steps=2 ...]`` (the overrides apply to every estimator).
 
 For every policy x estimator it evaluates ``--envs`` scenarios of ``--env`` for the episode's 30
 slots (greedy evaluation, ``--seed``: the same starts and noise for every estimator; the flight
@@ -71,8 +72,12 @@ class _BSRecorder:
                           crlb=flat(nxt.get("crlb_m").squeeze(-1)))
 
 
-def diagnose(env_name: str, estimator: str, policy: str, num_envs: int, seed: int) -> dict:
-    env = make_env(compose_config([f"env={env_name}", *ESTIMATORS[estimator]]), num_envs=num_envs, seed=0)
+def _overrides(env_name: str, estimator: str, extra: list[str]) -> list[str]:
+    return [f"env={env_name}", *ESTIMATORS[estimator], *extra]
+
+
+def diagnose(env_name: str, estimator: str, policy: str, num_envs: int, seed: int, extra: list[str]) -> dict:
+    env = make_env(compose_config(_overrides(env_name, estimator, extra)), num_envs=num_envs, seed=0)
     recorder = _BSRecorder(env)
     torch.manual_seed(seed)  # the random policy draws from the global generator
     _, rollout = evaluate(POLICIES[policy](env), env, seed=seed)
@@ -84,12 +89,12 @@ def diagnose(env_name: str, estimator: str, policy: str, num_envs: int, seed: in
     return report
 
 
-def step_cost(env_name: str, estimators: list[str], num_envs: int, rounds: int, steps: int
+def step_cost(env_name: str, estimators: list[str], num_envs: int, rounds: int, steps: int, extra: list[str]
               ) -> dict[str, dict[str, float]]:
     """Median wall and CPU (this thread's) ms of one ``env.step`` (TorchRL wrapper included) per
     estimator, the estimators interleaved. On a loaded machine the CPU time is the steadier
     figure: the wall time also counts the time slices other processes take."""
-    envs = {n: make_env(compose_config([f"env={env_name}", *ESTIMATORS[n]]), num_envs=num_envs, seed=0)
+    envs = {n: make_env(compose_config(_overrides(env_name, n, extra)), num_envs=num_envs, seed=0)
             for n in estimators}
     tds = {n: env.reset() for n, env in envs.items()}
     spec = next(iter(envs.values())).full_action_spec["agents", "action"]
@@ -130,19 +135,22 @@ def main() -> None:
     parser.add_argument("--cost-envs", type=int, default=4096, help="E of the step-cost measurement; 0: skip")
     parser.add_argument("--cost-rounds", type=int, default=12)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--overrides", nargs="*", default=[], help="Hydra overrides for every estimator")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     result: dict = {"env": args.env, "envs": args.envs, "seed": args.seed, "threads": args.threads,
+                    "overrides": args.overrides,
                     "cpu": platform.processor() or platform.machine(), "torch": torch.__version__, "rows": {}}
 
-    print(f"## {args.env}, {args.envs} scenarios x 30 slots, evaluation seed {args.seed}\n")
+    print(f"## {args.env}, {args.envs} scenarios x 30 slots, evaluation seed {args.seed}"
+          f"{', ' + ' '.join(args.overrides) if args.overrides else ''}\n")
     print("| policy | estimator | mean error (m) | median (m) | mean CRLB (m) | mean error / mean CRLB "
           "| error / CRLB q50 / q90 / q99 | outlier slots (> 5 x CRLB), share of error "
           "| flagged slots, share of error | mean PCRLB (m) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for policy in args.policies:
         for est in args.estimators:
-            rep = diagnose(args.env, est, policy, args.envs, args.seed)
+            rep = diagnose(args.env, est, policy, args.envs, args.seed, args.overrides)
             result["rows"][f"{policy}/{est}"] = rep
             pcrlb = f"{rep['pcrlb_mean_m']:.2f}" if "pcrlb_mean_m" in rep else "-"
             print(f"| {policy} | {est} | {rep['error_mean_m']:.2f} | {rep['error_median_m']:.2f} "
@@ -169,7 +177,7 @@ def main() -> None:
               f"| {rates} | {ranges} | {ages} |")
 
     if args.cost_envs:
-        cost = step_cost(args.env, args.estimators, args.cost_envs, args.cost_rounds, steps=3)
+        cost = step_cost(args.env, args.estimators, args.cost_envs, args.cost_rounds, steps=3, extra=args.overrides)
         result["step_cost"] = cost
         base = cost.get("tswls")
         print(f"\n### Env step at E = {args.cost_envs} ({args.threads} thread(s), median of "

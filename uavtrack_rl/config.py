@@ -165,7 +165,7 @@ class LocalizationConfig:
     ml_max_steps: int = 3  # ml, tracking: Levenberg-Marquardt steps per candidate
     ml_step_tol_m: float = 1.0e-3  # ml, tracking: convergence tolerance on the last step
     residual_gate_prob: float = 0.999  # ml, tracking: chi-square gate (M - 3 dof) on the weighted residual
-    motion_scale_m: float = 20.0  # ml, tracking: length scale of the motion term of the candidate choice
+    motion_scale_m: float = 20.0  # ml: length scale of the motion term of the candidate choice
     accel_psd_m2ps3: float = 5.0  # tracking: acceleration PSD q of the constant-velocity model
     initial_speed_std_mps: float = 10.0  # tracking: prior std of each velocity component of a new track
     max_position_std_m: float = 1000.0  # tracking: prior std of each position component of a new track

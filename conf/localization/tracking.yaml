@@ -9,4 +9,3 @@ max_position_std_m: 1000.0  # prior std of each position component of a new trac
 ml_max_steps: 3             # Levenberg-Marquardt steps (per-slot candidates and the MAP update)
 ml_step_tol_m: 1.0e-3
 residual_gate_prob: 0.999   # chi-square gate (M - 3 dof) on the weighted range residual
-motion_scale_m: 20.0

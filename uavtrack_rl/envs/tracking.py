@@ -262,10 +262,10 @@ class UAVTrackingEnv(EnvBase):
             sol = tswls(active, passive, range_sums, bs_variance, refine_steps=loc.refine_steps,
                         fallback=previous, stage2=loc.stage2)
             return sol.position, sol.failed, none, none
-        ml = dict(max_steps=loc.ml_max_steps, gate_prob=loc.residual_gate_prob,
-                  motion_scale_m=loc.motion_scale_m, step_tol_m=loc.ml_step_tol_m)
+        ml = dict(max_steps=loc.ml_max_steps, gate_prob=loc.residual_gate_prob, step_tol_m=loc.ml_step_tol_m)
         if loc.name == "ml":
-            sol = ml_localize(active, passive, range_sums, bs_variance, previous=previous, **ml)
+            sol = ml_localize(active, passive, range_sums, bs_variance, previous=previous,
+                              motion_scale_m=loc.motion_scale_m, **ml)
             return sol.position, sol.failed, none, none
         prior = dict(initial_speed_std_mps=loc.initial_speed_std_mps, max_position_std_m=loc.max_position_std_m)
         bound = dict(transmitter=active, receivers=passive, range_variances=bs_variance)

@@ -68,14 +68,18 @@ __all__ = [
     "ReceiverFrame",
 ]
 
-#: Levenberg-Marquardt steps per candidate (config ``localization.ml_max_steps``). Measured on
-#: pursuit / s_curve (benchmarks/localization_diagnostic.py): 3 steps already give the 10-step
-#: result to within 1 % of the mean error.
+#: Levenberg-Marquardt steps per candidate (config ``localization.ml_max_steps``). The starts are
+#: close: with pursuit on s_curve (``benchmarks/localization_diagnostic.py --overrides
+#: env.localization.ml_max_steps=N``) the mean error / mean CRLB is 0.92, 1.00, 0.96, 0.99 for
+#: N = 1, 2, 3, 5 (the spread between runs of the closed loop); 3 steps let most candidates
+#: converge (``converged``) at the cost of about 1.6 TSWLS-steps per env step.
 DEFAULT_MAX_STEPS: int = 3
 #: Probability of the chi-square residual gate (config ``localization.residual_gate_prob``).
 DEFAULT_GATE_PROB: float = 0.999
 #: Length scale of the motion term of the candidate choice (config
-#: ``localization.motion_scale_m``); the choice is insensitive to it between 10 and 80 m.
+#: ``localization.motion_scale_m``); measured insensitive to it (pursuit / s_curve: mean error /
+#: mean CRLB 0.960, 0.960, 0.976, 0.985 at 10, 20, 40, 80 m): the second minimum lies hundreds of
+#: metres away.
 DEFAULT_MOTION_SCALE_M: float = 20.0
 #: Convergence tolerance on the last step length (config ``localization.ml_step_tol_m``).
 DEFAULT_STEP_TOL_M: float = 1.0e-3

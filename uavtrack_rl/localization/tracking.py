@@ -55,7 +55,6 @@ from .estimator import DEFAULT_COND_MAX
 from .robust import (
     DEFAULT_GATE_PROB,
     DEFAULT_MAX_STEPS,
-    DEFAULT_MOTION_SCALE_M,
     DEFAULT_STEP_TOL_M,
     RobustResult,
     chi_square_quantile,
@@ -84,7 +83,10 @@ __all__ = [
 
 #: Acceleration power spectral density ``q`` of the CV model (config
 #: ``localization.accel_psd_m2ps3``): the targets turn at up to 15 deg per 1 s slot at 10 m/s,
-#: i.e. accelerate by up to about 2.6 m/s^2, and ``q ~ a^2 dt``.
+#: i.e. accelerate by up to about 2.6 m/s^2, and ``q ~ a^2 dt``. Measured on s_curve
+#: (``benchmarks/localization_diagnostic.py --estimators tracking --overrides
+#: env.localization.accel_psd_m2ps3=Q``), mean error / mean CRLB for q = 1, 2, 5, 10, 20:
+#: pursuit 0.770, 0.700, 0.672, 0.667, 0.714; random flight 0.656, 0.561, 0.502, 0.498, 0.507.
 DEFAULT_ACCEL_PSD_M2PS3: float = 5.0
 #: Prior standard deviation of each velocity component at the start (config
 #: ``localization.initial_speed_std_mps``): the trajectories' speed is 10 m/s.
@@ -306,7 +308,6 @@ def track_step(
     max_position_std_m: float = DEFAULT_MAX_POSITION_STD_M,
     max_steps: int = DEFAULT_MAX_STEPS,
     gate_prob: float = DEFAULT_GATE_PROB,
-    motion_scale_m: float = DEFAULT_MOTION_SCALE_M,
     step_tol_m: float = DEFAULT_STEP_TOL_M,
     cond_max: float = DEFAULT_COND_MAX,
 ) -> TrackResult:
@@ -318,8 +319,8 @@ def track_step(
             `ml_localize` (a dropped report: a huge variance; it then carries no information).
         dt_s: slot length (s). accel_psd: the CV model's ``q`` (m^2/s^3).
         initial_speed_std_mps, max_position_std_m: the prior of a restarted track.
-        max_steps, gate_prob, motion_scale_m, step_tol_m, cond_max: as `ml_localize` (the MAP
-            update uses ``max_steps`` steps too).
+        max_steps, gate_prob, step_tol_m, cond_max: as `ml_localize` (the MAP update uses
+            ``max_steps`` steps too).
 
     The covariance algebra runs in the state's dtype (float64); the per-slot estimate and the
     MAP refinement in the reports' dtype (see `ml_localize`, ``refine_dtype``).
@@ -328,8 +329,7 @@ def track_step(
     pred = cv_predict(state, dt_s, accel_psd)
     # the per-slot fix, independent of the track: the gate's alternative and a lost track's restart
     per = ml_localize(transmitter, receivers, range_sums, range_variances, max_steps=max_steps,
-                      gate_prob=gate_prob, motion_scale_m=motion_scale_m, step_tol_m=step_tol_m,
-                      cond_max=cond_max)
+                      gate_prob=gate_prob, step_tol_m=step_tol_m, cond_max=cond_max)
     frame = receiver_frame(transmitter, receivers, range_sums, range_variances, refine)
     origin = frame.origin.T.to(work)  # (3, E)
     mu = torch.nan_to_num(pred.position - origin)  # the prediction, transmitter frame
