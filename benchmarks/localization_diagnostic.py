@@ -12,8 +12,9 @@ prints (see `uavtrack_rl.localization.diagnostics.localization_report`):
 1. the error table: mean, median, mean per-slot CRLB, mean error / mean CRLB, quantiles of
    error / CRLB, outlier slots (error > 5 x CRLB) and flagged slots with their shares of the summed
    error, and the mean posterior CRLB (``tracking`` only);
-2. where the outliers come from (flagged, second minimum, better fit missed; TSWLS stage 1 already an outlier;
-   outlier rate by geometry condition, range and fallback age);
+2. where the outliers come from (flagged, second minimum, better fit missed; TSWLS stage 1 or the
+   previous estimate already an outlier; outlier rate by geometry condition, range and fallback
+   age);
 3. the env step's cost at ``--cost-envs`` scenarios per estimator, measured in one process with the
    estimators interleaved (medians; the ratio to ``tswls`` is the figure to compare: this machine's
    absolute timings drift by 20 % and more).
@@ -42,6 +43,12 @@ ESTIMATORS = {
     "tracking": ["localization=tracking"],
 }
 POLICIES = {"random": RandomPolicy, "pursuit": PursuitPolicy}
+try:  # the CRLB planner reference, where this checkout has it (ALGORITHMS.md 5)
+    from uavtrack_rl.algorithms import PlannerPolicy
+
+    POLICIES["planner"] = PlannerPolicy
+except ImportError:
+    pass
 
 
 class _BSRecorder:
@@ -161,11 +168,12 @@ def main() -> None:
 
     print("\n### Where the outliers come from (shares of the outlier slots)\n")
     print("| policy | estimator | flagged | second minimum | better fit missed | TSWLS stage 1 already an outlier "
+          "| previous estimate already an outlier "
           "| minimum nearest the truth is an outlier | outlier rate by stage-1 condition "
           f"({', '.join(b['bin'] for b in next(iter(result['rows'].values()))['by_condition'])}) "
           f"| by mean range ({', '.join(b['bin'] for b in next(iter(result['rows'].values()))['by_range'])}) "
           "| error share by fallback age (0, 1, 2, >= 3) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for key, rep in result["rows"].items():
         policy, est = key.split("/")
         src = rep["sources"]
@@ -173,7 +181,8 @@ def main() -> None:
         ranges = " / ".join(_pct(b["outlier_rate"]) for b in rep["by_range"])
         ages = " / ".join(_pct(b["error_share"]) for b in rep["by_fallback_age"])
         print(f"| {policy} | {est} | {_pct(src['flagged'])} | {_pct(src['second_minimum'])} | {_pct(src['better_fit_missed'])} "
-              f"| {_pct(src['stage1_already_outlier'])} | {_pct(src['truth_minimum_is_outlier'])} "
+              f"| {_pct(src['stage1_already_outlier'])} | {_pct(src['previous_already_outlier'])} "
+              f"| {_pct(src['truth_minimum_is_outlier'])} "
               f"| {rates} | {ranges} | {ages} |")
 
     if args.cost_envs:

@@ -9,8 +9,10 @@ and, for the diagnosis only, the truth) and reports
   the summed error; the same for the *flagged* slots (``localization_failed``);
 * where the outliers come from: the geometry (bins of the TSWLS stage-1 condition estimate, as
   in `.estimator.tswls`), the range (bins of the mean one-way range ``r_hat / 2``), the stage
-  (was the TSWLS stage-1 estimate already an outlier, or did stage 2 make it one), the *fallback
-  age* (how many slots in a row the estimate has been flagged), and whether the outlier is a
+  (was the TSWLS stage-1 estimate already an outlier, or did stage 2 make it one), whether the
+  BS's previous estimate was already off by ``outlier_factor x`` this slot's CRLB (an error
+  carried over), the *fallback age* (how many slots in a row the estimate has been flagged), and
+  whether the outlier is a
   *second minimum*: the estimate fits the reports at least as well (weighted residual ``C``) as
   the minimum nearest the truth (found by Levenberg-Marquardt started at the truth: an oracle,
   for this diagnosis only), so that no per-slot estimator could tell them apart, or a *better fit
@@ -126,6 +128,7 @@ def localization_report(record: SlotRecord, *, outlier_factor: float = DEFAULT_O
     # where the outliers come from
     ts = tswls(tx, rx, r, var, fallback=previous)
     stage1_outlier = (ts.stage1 - target).norm(dim=-1) > outlier_factor * crlb
+    previous_outlier = (previous - target).norm(dim=-1) > outlier_factor * crlb
     frame = receiver_frame(tx, rx, r, var, f64)
     origin = frame.origin
     oracle = levenberg_marquardt(frame, (target - origin).T.contiguous(), ORACLE_STEPS)
@@ -139,6 +142,7 @@ def localization_report(record: SlotRecord, *, outlier_factor: float = DEFAULT_O
         "second_minimum": ((second_minimum & ~record.failed).sum() / n_out).item(),
         "better_fit_missed": ((outlier & ~second_minimum & ~record.failed).sum() / n_out).item(),
         "stage1_already_outlier": ((outlier & stage1_outlier).sum() / n_out).item(),
+        "previous_already_outlier": ((outlier & previous_outlier).sum() / n_out).item(),
         "truth_minimum_is_outlier": ((outlier & oracle_far).sum() / n_out).item(),
     }
     report["by_condition"] = _binned(ts.cond.to(f64).nan_to_num(posinf=torch.finfo(f64).max), cond_edges,
