@@ -37,8 +37,8 @@ minimum hundreds of metres away with an equally small (sometimes smaller) residu
 Everything is batched in the "structure of arrays" layout of `._linalg` (one ``(M, E)`` tensor per
 receiver quantity, one ``(E,)`` tensor per matrix entry, closed-form 3x3 solves), with a fixed
 number of kernels per call: no Python loop over scenarios, no LAPACK call and no host-device
-synchronisation. Arithmetic is float64 by default (the normal equations square the condition
-number).
+synchronisation. The TSWLS candidate is computed in float64 (its normal equations square the
+condition number), the refinement in the reports' own dtype (``refine_dtype``).
 """
 
 from __future__ import annotations
@@ -71,8 +71,9 @@ __all__ = [
 #: Levenberg-Marquardt steps per candidate (config ``localization.ml_max_steps``). The starts are
 #: close: with pursuit on s_curve (``benchmarks/localization_diagnostic.py --overrides
 #: env.localization.ml_max_steps=N``) the mean error / mean CRLB is 0.92, 1.00, 0.96, 0.99 for
-#: N = 1, 2, 3, 5 (the spread between runs of the closed loop); 3 steps let most candidates
-#: converge (``converged``) at the cost of about 1.6 TSWLS-steps per env step.
+#: N = 1, 2, 3, 5 (the spread between runs of the closed loop). With 3 steps about half of the
+#: chosen candidates have converged to 1 mm (``converged``; nearly 90 % after 5), and the env step
+#: costs about 1.6x the ``tswls`` one at E = 4096.
 DEFAULT_MAX_STEPS: int = 3
 #: Probability of the chi-square residual gate (config ``localization.residual_gate_prob``).
 DEFAULT_GATE_PROB: float = 0.999

@@ -17,16 +17,17 @@ filter (IEKF) with a constant-velocity (CV) motion model, fed by the per-slot ra
   per-slot estimator's chi-square gate (``M - 3`` degrees of freedom). For a correct track ``C``
   there lies between the ``chi2_{M-3}`` of the per-slot minimum and the ``chi2_M`` of the
   normalised innovation, so this gate is the stricter one: a false alarm only restarts the
-  track, a missed loss keeps it on the wrong branch of the range-sum ambiguity (measured on
-  pursuit / s_curve: mean error 0.70 x the mean per-slot CRLB with this gate, 0.745 with the
-  innovation's ``chi2_M`` on the MAP cost). Above the gate the track is *lost* if the per-slot
+  track, a missed loss keeps it on the wrong branch of the range-sum ambiguity (measured in
+  development, pursuit / s_curve: mean error 0.70 x the mean per-slot CRLB with this gate, 0.745
+  with the innovation's ``chi2_M`` on the MAP cost). Above the gate the track is *lost* if the per-slot
   estimate passes its own gate and is not flagged (the filter restarts from it), else the
   reports are an *outlier* and only the prediction is kept. Both are flagged ``failed``. The
   per-slot estimate is `.robust.ml_localize` without the prediction as a candidate: a fix
-  independent of the track. (Measured on s_curve, c_curve, line and random targets with
-  pursuit and random flight: giving it the prediction as a candidate, or also starting the MAP
-  update from it, costs one more Levenberg-Marquardt run each and changes the mean error by
-  less than the spread between those runs, mean error / mean CRLB 0.66-0.68 over the eight.)
+  independent of the track. (Measured in development on s_curve, c_curve, line and random
+  targets with pursuit and random flight: giving it the prediction as a candidate, or also
+  starting the MAP update from it, costs one more Levenberg-Marquardt run each and changes the
+  mean error by less than the spread between those runs: mean error / mean CRLB 0.66-0.68 over
+  the eight.)
 * Start: ``s`` = the per-slot estimate, ``v = 0``; ``P_pp = (D + I / max_position_std_m^2)^-1``,
   ``P_vv = initial_speed_std_mps^2 I``.
 
@@ -36,8 +37,9 @@ model, and its own past state; never the true target.
 The yardstick (`pcrlb_init`, `pcrlb_step`) is the posterior CRLB of the same model (Tichavsky,
 Muravchik, Nehorai 1998): with linear Gaussian dynamics its information recursion is
 ``J <- (Q + F J^-1 F^T)^-1 + E[H^T R^-1 H]``, i.e. the filter's covariance recursion with the Fisher
-information evaluated at the *true* position (the env computes it, like the per-slot CRLB); its
-root ``sqrt(trace(P_pp))`` bounds the RMSE of any estimator that knows the motion model.
+information evaluated at the *true* position (the env computes it, like the per-slot CRLB). Its
+root ``sqrt(trace(P_pp))`` bounds the RMSE of any estimator averaged over the model's random
+paths; on one given path smoother than the model (a straight line) an estimator can go below it.
 
 Every 3x3 block is a tuple of ``(E,)`` tensors and every product is written out (the "structure of
 arrays" layout of `._linalg`): no Python loop over scenarios, no LAPACK call.
@@ -102,6 +104,7 @@ TRACK_SIZE: int = 6 + COV_SIZE
 
 Mat3 = tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]
 """A batch of general 3x3 matrices, row-major entries ``(E,)`` each."""
+_SYM_IDX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the order of `Sym3`
 
 
 class CVCovariance(NamedTuple):
@@ -191,15 +194,13 @@ def _predict_cov(cov: CVCovariance, dt_s: float, accel_psd: float) -> CVCovarian
     q_pp, q_pv, q_vv = accel_psd * dt**3 / 3.0, accel_psd * dt**2 / 2.0, accel_psd * dt
     vv_rows = _sym_rows(vv)
     # P_pv + dt P_vv (+ Q_pv on the diagonal)
-    new_pv = tuple(torch.add(pv[3 * i + j], vv_rows[i][j], alpha=dt) + (q_pv if i == j else 0.0)
-                   for i in range(3) for j in range(3))
+    new_pv = [torch.add(pv[3 * i + j], vv_rows[i][j], alpha=dt) for i in range(3) for j in range(3)]
+    for i in range(3):
+        new_pv[4 * i].add_(q_pv)
     # P_pp + dt (P_pv + P_pv^T) + dt^2 P_vv + Q_pp
-    sym_idx = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
-    new_pp = Sym3(*(
-        torch.add(pp[k], pv[3 * i + j] + pv[3 * j + i], alpha=dt).add_(vv_rows[i][j], alpha=dt * dt)
-        + (q_pp if i == j else 0.0)
-        for k, (i, j) in enumerate(sym_idx)))
-    return CVCovariance(new_pp, new_pv, _add_identity(vv, q_vv))
+    new_pp = Sym3(*(torch.add(pp[k], pv[3 * i + j] + pv[3 * j + i], alpha=dt).add_(vv_rows[i][j], alpha=dt * dt)
+                    for k, (i, j) in enumerate(_SYM_IDX)))
+    return CVCovariance(_add_identity(new_pp, q_pp), tuple(new_pv), _add_identity(vv, q_vv))
 
 
 def cv_predict(state: TrackState, dt_s: float, accel_psd: float) -> TrackState:
@@ -225,8 +226,7 @@ def _condition(cov: CVCovariance, info: Sym3) -> tuple[CVCovariance, Mat3]:
     m = [[_dot3(shrink[i], gain_rows[j]) for j in range(3)] for i in range(3)]  # (P_pp - C) K_v^T
     new_pv = tuple(pv[3 * i + j] - m[i][j] for i in range(3) for j in range(3))
     m_cols = [(m[0][j], m[1][j], m[2][j]) for j in range(3)]
-    sym_idx = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
-    new_vv = Sym3(*(vv[k] - _dot3(gain_rows[i], m_cols[j]) for k, (i, j) in enumerate(sym_idx)))
+    new_vv = Sym3(*(vv[k] - _dot3(gain_rows[i], m_cols[j]) for k, (i, j) in enumerate(_SYM_IDX)))
     return CVCovariance(post, new_pv, new_vv), gain
 
 
