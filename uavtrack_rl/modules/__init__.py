@@ -1,5 +1,6 @@
-"""Learning modules: per-agent quantile networks and the ZD mixer (ALGORITHMS.md 1)."""
+"""Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), exploration."""
 
+from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -12,6 +13,7 @@ from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_mod
 
 __all__ = [
     "MEAN_MIXERS",
+    "MaskedEGreedyModule",
     "MaskedQuantileMean",
     "QuantileAgentNet",
     "ZDMixer",
@@ -20,4 +22,5 @@ __all__ = [
     "make_q_policies",
     "make_zd_mixer_module",
     "make_zdrl_actor",
+    "masked_uniform_sample",
 ]
