@@ -71,8 +71,10 @@ def make_batch(batch: int, *, n_agents: int = A, n_actions: int = U, terminated=
     )
 
 
-def make_loss(*, mean_mixer: str = "sum", n_agents: int = A, n_actions: int = U, **kwargs):
-    actor = make_zdrl_actor(OBS, n_agents, n_actions, N, make_agents_action_spec(n_agents, n_actions))
+def make_loss(*, mean_mixer: str = "sum", n_agents: int = A, n_actions: int = U,
+              action_quantiles: bool = False, **kwargs):
+    actor = make_zdrl_actor(OBS, n_agents, n_actions, N, make_agents_action_spec(n_agents, n_actions),
+                            action_quantiles=action_quantiles)
     mixer = make_zd_mixer_module(n_agents, N, mean_mixer=mean_mixer, state_shape=(STATE,))
     return ZDRLLoss(actor.value_network, mixer, gamma=kwargs.pop("gamma", 0.9), **kwargs), actor
 
@@ -216,7 +218,7 @@ def test_quantile_net_agents_have_separate_weights():
 
 def test_greedy_policy_never_chooses_a_masked_action():
     torch.manual_seed(0)
-    actor = make_zdrl_actor(OBS, A, U, N, make_agents_action_spec(A, U))
+    actor = make_zdrl_actor(OBS, A, U, N, make_agents_action_spec(A, U), action_quantiles=True)
     layer = actor.value_network[0].module.mlp.params["4"]
     with torch.no_grad():  # make the padded actions the most valuable ones
         layer["bias"].view(A, U, N)[:, ALLOWED:] += 1e3
@@ -236,6 +238,32 @@ def test_greedy_policy_never_chooses_a_masked_action():
     # the padded bias did act: unmasked agent 0 would pick a padded action
     unmasked_mean = actor.value_network(td.clone())["agents", "action_quantiles"].mean(-1)
     assert (unmasked_mean[:, 0].argmax(-1) >= ALLOWED).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_greedy_action_equals_the_full_heads_argmax(seed):
+    """The default policy takes M(o_m, a) from the quantile-averaged head (U outputs); its action
+    is the masked argmax of the full U x N head's quantile mean, on random weights, observations
+    and masks (4096 x 5 decisions per seed), and it does not compute the quantiles."""
+    torch.manual_seed(seed)
+    actor = make_zdrl_actor(OBS, A, U, N, make_agents_action_spec(A, U))
+    with torch.no_grad():  # weights of a trained scale: means spread over tens of units
+        for param in actor.value_network.parameters():
+            param.normal_(0.0, 0.5)
+    batch = 4096
+    mask = make_mask(batch) & (torch.rand(batch, A, U) < 0.5)
+    mask[torch.arange(batch), :, torch.randint(ALLOWED, (batch,))] = True  # >= 1 allowed per agent
+    agents = TensorDict({"observation": 3 * torch.randn(batch, A, OBS), "action_mask": mask}, [batch, A])
+    td = TensorDict({"agents": agents}, [batch])
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = actor.policy(td.clone())
+        full = actor.value_network(td.clone())["agents", "action_quantiles"]
+    assert ("agents", "action_quantiles") not in out.keys(True)
+    expected = full.mean(-1).masked_fill(~mask, -torch.inf).argmax(-1)
+    assert torch.equal(out["agents", "action"], expected)
+    assert mask.gather(-1, expected.unsqueeze(-1)).all()
+    torch.testing.assert_close(out["agents", "chosen_action_value"].squeeze(-1),
+                               full.mean(-1).gather(-1, expected.unsqueeze(-1)).squeeze(-1))
 
 
 def test_exploration_draws_only_allowed_actions_one_coin_per_agent():
@@ -367,7 +395,7 @@ def test_loss_output_td_error_and_no_side_effects():
 
 def test_loss_accepts_any_batch_shape_and_the_policy_as_network():
     torch.manual_seed(0)
-    loss, actor = make_loss()
+    loss, actor = make_loss(action_quantiles=True)  # a policy that writes the quantiles
     td = make_batch(32)
     flat = loss(td)["loss"]
     torch.testing.assert_close(loss(td.reshape(4, 8))["loss"], flat)  # (T, E) batches
@@ -473,7 +501,8 @@ def train_one_step_bandit(tau_grid: str, n_steps: int = 400, batch: int = 256):
     """
     n_agents, n_actions = 2, 3
     per_action_reward = torch.tensor([0.0, 1.0, 2.0])
-    actor = make_zdrl_actor(OBS, n_agents, n_actions, N, make_agents_action_spec(n_agents, n_actions))
+    actor = make_zdrl_actor(OBS, n_agents, n_actions, N, make_agents_action_spec(n_agents, n_actions),
+                            action_quantiles=True)
     # a small eta makes the quantile Huber loss a quantile loss; with eta >> noise it would
     # converge to expectiles, which lie closer to the mean
     loss = ZDRLLoss(

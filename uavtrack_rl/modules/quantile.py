@@ -20,7 +20,9 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, Composite
-from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueModule
+from torchrl.modules import MultiAgentMLP, QValueModule
+
+from uavtrack_rl.modules.exploration import MaskedEGreedyModule
 
 __all__ = [
     "QuantileAgentNet",
@@ -299,12 +301,17 @@ class ZDRLActor(NamedTuple):
     Attributes:
         value_network: writes ``(group, "action_quantiles")`` ``(*B, A, U, N)`` and the masked
             mean ``(group, "action_value")`` ``(*B, A, U)``; give it to
-            :class:`~uavtrack_rl.objectives.ZDRLLoss`.
-        policy: ``value_network`` + :class:`~torchrl.modules.QValueModule`: greedy over allowed
-            actions, writes ``(group, "action")`` ``(*B, A)`` and ``(group, "chosen_action_value")``.
-        exploration_policy: ``policy`` + :class:`~torchrl.modules.EGreedyModule` (its last
-            module; call ``exploration_policy[-1].step(frames)`` to anneal epsilon). Random
-            actions are drawn among the allowed ones, one coin per agent.
+            :class:`~uavtrack_rl.objectives.ZDRLLoss`, or call it for the quantiles (analysis).
+        policy: greedy over allowed actions by ``M(o_m, a)`` + TorchRL's
+            :class:`~torchrl.modules.QValueModule`; writes ``(group, "action")`` ``(*B, A)``, the
+            masked means ``(group, "action_value")`` and ``(group, "chosen_action_value")``. By
+            default the means come from :meth:`QuantileAgentNet.action_means` (the
+            quantile-averaged head, ``U`` outputs, as the loss's target argmax); with
+            ``action_quantiles=True`` from ``value_network`` (the full ``U x N`` head), which
+            also writes ``(group, "action_quantiles")``.
+        exploration_policy: ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule` (its
+            last module; call ``exploration_policy[-1].step(frames)`` to anneal epsilon). Random
+            actions are drawn uniformly among the allowed ones, one coin per agent.
     """
 
     value_network: TensorDictSequential
@@ -361,8 +368,9 @@ def make_q_policies(
 
     The greedy policy is ``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule`
     (argmax over allowed actions, writes ``(group, "action")`` and ``(group, "chosen_action_value")``);
-    the exploration policy appends :class:`~torchrl.modules.EGreedyModule` (random draws among the
-    allowed actions, one coin per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
+    the exploration policy appends :class:`~uavtrack_rl.modules.MaskedEGreedyModule`
+    (EGreedyModule's API and schedule; random draws uniform among the allowed actions, one coin
+    per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
     Shared by ZD-RL and the library baselines (VDN, QMIX, IDQN).
     """
     if action_mask_key is None:
@@ -380,8 +388,7 @@ def make_q_policies(
     )
     exploration_policy = TensorDictSequential(
         policy,
-        EGreedyModule(
-            # a private copy: EGreedyModule writes the current mask into its spec
+        MaskedEGreedyModule(
             spec=action_spec_composite.clone(),
             eps_init=eps_init,
             eps_end=eps_end,
@@ -410,6 +417,7 @@ def make_zdrl_actor(
     group: str = "agents",
     observation_key: NestedKey | None = None,
     action_mask_key: NestedKey | None = None,
+    action_quantiles: bool = False,
     device: torch.device | str | None = None,
 ) -> ZDRLActor:
     """Builds the ZD-RL value network, its greedy policy and its epsilon-greedy policy.
@@ -431,6 +439,13 @@ def make_zdrl_actor(
         observation_key: defaults to ``(group, "observation")``.
         action_mask_key: defaults to ``(group, "action_mask")`` (bool ``(*B, A, U)``, True =
             allowed). Masked in the mean, in the greedy argmax and in the random draws.
+        action_quantiles: ``False`` (default): the policies take ``M(o_m, a)`` from the
+            quantile-averaged head (:meth:`QuantileAgentNet.action_means`, ``U`` outputs per
+            agent); ``True``: from the full ``U x N`` head, and they also write
+            ``(group, "action_quantiles")`` (for analysis). The same mean up to float32 rounding
+            (the sums over quantiles and hidden units run in another order; about 1e-6 of the
+            means' magnitude), so the same greedy action except where two allowed actions'
+            means tie to that precision.
         device: parameter device.
 
     Returns:
@@ -459,29 +474,31 @@ def make_zdrl_actor(
             f"{list(action_spec_composite.keys(True, True))}."
         )
 
+    net = QuantileAgentNet(
+        obs_dim,
+        n_agents,
+        n_actions,
+        n_quantiles,
+        depth=depth,
+        num_cells=num_cells,
+        activation_class=activation_class,
+        device=device,
+    )
     value_network = TensorDictSequential(
-        TensorDictModule(
-            QuantileAgentNet(
-                obs_dim,
-                n_agents,
-                n_actions,
-                n_quantiles,
-                depth=depth,
-                num_cells=num_cells,
-                activation_class=activation_class,
-                device=device,
-            ),
-            in_keys=[observation_key],
-            out_keys=[quantiles_key],
-        ),
+        TensorDictModule(net, in_keys=[observation_key], out_keys=[quantiles_key]),
         TensorDictModule(
             MaskedQuantileMean(),
             in_keys=[quantiles_key, action_mask_key],
             out_keys=[action_value_key],
         ),
     )
+    acting_network = value_network
+    if not action_quantiles:  # M(o_m, a) from the quantile-averaged head; QValueModule masks it
+        acting_network = TensorDictModule(
+            net, in_keys=[observation_key], out_keys=[action_value_key], method="action_means"
+        )
     policy, exploration_policy = make_q_policies(
-        value_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
+        acting_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
         annealing_num_steps=annealing_num_steps, group=group, action_mask_key=action_mask_key,
         device=device)
     return ZDRLActor(value_network, policy, exploration_policy)
