@@ -118,6 +118,14 @@ class UAVTrackingEnv(EnvBase):
         self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
                                                 include_blade_profile=en.include_blade_profile, **consts)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
+        # Per-move tables (SPEC 10: move = yaw index * n_pitch + pitch index): one gather per
+        # quantity in the step instead of integer divisions and advanced indexing.
+        n_pitch = len(kin.pitch_grid_deg)
+        move = torch.arange(self.n_moves, device=self.device)
+        self._yaw_by_move = self._yaw_grid[move // n_pitch]
+        self._pitch_by_move = self._pitch_grid[move % n_pitch]
+        self._speed_by_move = self._speed_by_pitch[move % n_pitch]
+        self._flight_j_by_move = self._flight_j_by_pitch[move % n_pitch]
         mask = torch.zeros(self.n_agents, self.n_actions, dtype=torch.bool, device=self.device)
         mask[0] = True
         mask[1:, : self.n_moves] = True
@@ -129,6 +137,7 @@ class UAVTrackingEnv(EnvBase):
         self._uav_pos = torch.zeros(e, a, 3, **f)
         self._heading = torch.zeros(e, a, **f)
         self._target_path = torch.zeros(e, v + 1, 3, **f)
+        self._path_row = torch.arange(e, device=self.device) * (v + 1)  # row of (scenario, slot 0) in the flat path
         self._t = torch.zeros(e, dtype=torch.long, device=self.device)
         self._estimate = torch.zeros(e, 3, **f)
         self._range_sums = torch.zeros(e, self.n_passive, **f)
@@ -242,18 +251,26 @@ class UAVTrackingEnv(EnvBase):
                            sol.failed | too_few, tx_energy)
 
     def _observation(self) -> Tensor:
-        """``(E, A, obs_dim)`` per-agent observations (SPEC 10) from the state buffers."""
-        o = self.cfg.obs
-        pos = self._uav_pos
-        parts = [pos * o.position_scale, self._heading.cos().unsqueeze(-1), self._heading.sin().unsqueeze(-1),
-                 torch.cat((torch.zeros_like(self._range_sums[:, :1]), self._range_sums), dim=1).unsqueeze(-1)
-                 * o.range_scale]
+        """``(E, A, obs_dim)`` per-agent observations (SPEC 10) from the state buffers.
+
+        Columns: scaled position (3), ``cos``/``sin`` heading (2), scaled range sum (0 for the
+        active UAV), then the optional scaled estimate offset (3) and ``t / V``; each is written
+        into one new buffer (no concatenation of temporaries).
+        """
+        o, pos = self.cfg.obs, self._uav_pos
+        out = torch.empty(self.num_envs, self.n_agents, self.obs_dim, device=self.device, dtype=self.dtype)
+        torch.mul(pos, o.position_scale, out=out[..., 0:3])
+        torch.cos(self._heading, out=out[..., 3])
+        torch.sin(self._heading, out=out[..., 4])
+        out[:, 0, 5] = 0.0
+        torch.mul(self._range_sums, o.range_scale, out=out[:, 1:, 5])
+        column = 6
         if o.include_estimate:
-            parts.append((self._estimate.unsqueeze(1) - pos) * o.position_scale)
+            torch.mul(self._estimate.unsqueeze(1) - pos, o.position_scale, out=out[..., column:column + 3])
+            column += 3
         if o.include_time:
-            frac = (self._t.to(self.dtype) / self.cfg.episode_slots).view(-1, 1, 1)
-            parts.append(frac.expand(-1, self.n_agents, 1))
-        return torch.cat(parts, dim=-1)
+            out[..., column] = (self._t.to(self.dtype) / self.cfg.episode_slots).unsqueeze(-1)
+        return out
 
     def _violations(self, target_distance: Tensor) -> Tensor:
         """``(E,)`` number of violated distance constraints (6e-6f) this slot."""
@@ -261,8 +278,8 @@ class UAVTrackingEnv(EnvBase):
         # All A(A-1)/2 pairs as A-1 shifted differences (cheaper than gathering pair indices).
         sq = torch.cat([(pos[:, k:] - pos[:, :-k]).square() for k in range(1, self.n_agents)], dim=1)
         d_pair = (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
-        d = torch.cat((target_distance, d_pair), dim=-1)
-        return ((d < c.l_min_m) | (d > c.l_max_m)).sum(-1)
+        return (((target_distance < c.l_min_m) | (target_distance > c.l_max_m)).sum(-1)
+                + ((d_pair < c.l_min_m) | (d_pair > c.l_max_m)).sum(-1))
 
     def _output(self, meas: Measurement, target: Tensor, violations: Tensor, altitude: Tensor,
                 flight_j: Tensor, reward: Tensor | None, terminated: Tensor) -> TensorDict:
@@ -322,17 +339,16 @@ class UAVTrackingEnv(EnvBase):
                             zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
 
     def _current_target(self) -> Tensor:
-        return self._target_path[torch.arange(self.num_envs, device=self.device), self._t]
+        """``(E, 3)`` the target at each scenario's current slot."""
+        return self._target_path.reshape(-1, 3).index_select(0, self._path_row + self._t)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg, kin = self.cfg, self.cfg.kinematics
         action = tensordict.get(("agents", "action")).long()
-        move = action % self.n_moves  # power is the slowest digit (SPEC 10)
-        pitch_idx = move % len(kin.pitch_grid_deg)
-        yaw = self._yaw_grid[move // len(kin.pitch_grid_deg)]
-        pitch = self._pitch_grid[pitch_idx]
+        move = (action % self.n_moves).view(-1)  # power is the slowest digit (SPEC 10)
+        yaw, pitch, speed, flight_j = (table.index_select(0, move).view(action.shape) for table in (
+            self._yaw_by_move, self._pitch_by_move, self._speed_by_move, self._flight_j_by_move))
         power_w = self._power_levels[(action[:, 0] // self.n_moves).clamp_max(len(self._power_levels) - 1)]
-        speed, flight_j = self._speed_by_pitch[pitch_idx], self._flight_j_by_pitch[pitch_idx]
         self._uav_pos, self._heading, clipped = step_uavs(  # eq. 1
             self._uav_pos, self._heading, yaw, pitch, speed, kin.dt_s, yaw_mode=kin.yaw_mode,
             z_min_m=kin.z_min_m)
