@@ -1,5 +1,7 @@
-"""Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2)."""
+"""Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2),
+masked epsilon-greedy exploration."""
 
+from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -14,6 +16,7 @@ from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_mod
 __all__ = [
     "JointActionValueNet",
     "MEAN_MIXERS",
+    "MaskedEGreedyModule",
     "MaskedQuantileMean",
     "QTranNetworks",
     "QuantileAgentNet",
@@ -24,4 +27,5 @@ __all__ = [
     "make_qtran_networks",
     "make_zd_mixer_module",
     "make_zdrl_actor",
+    "masked_uniform_sample",
 ]
