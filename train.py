@@ -15,7 +15,9 @@ import uavtrack_rl.config  # noqa: F401  (registers the config schema before Hyd
 def main(cfg: DictConfig) -> float:
     from uavtrack_rl.training import run
 
-    results = run(cfg, HydraConfig.get().runtime.output_dir)
+    hydra_cfg = HydraConfig.get()
+    choices = {k: v for k, v in hydra_cfg.runtime.choices.items() if not k.startswith("hydra") and v is not None}
+    results = run(cfg, hydra_cfg.runtime.output_dir, choices=choices)
     print(f"final eval: mean error {results['eval']['error_m']:.2f} m, median {results['eval']['error_median_m']:.2f} m, "
           f"CRLB {results['eval']['crlb_m']:.2f} m | "
           + ", ".join(f"{name} {ref['error_m']:.2f} m" for name, ref in results["reference"].items()))

@@ -21,6 +21,21 @@ TRAJECTORIES = ("line", "c_curve", "s_curve", "random")
 NOISE_MODELS = ("range_sum", "bistatic", "fixed_snr")
 INIT_MODES = ("ball", "distance")
 YAW_MODES = ("relative", "absolute")
+SWEEP_MODES = ("retrain", "evaluate")
+
+#: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
+#: observation or action space (or a meaning of its entries) it was not trained on. Key -> why.
+SPACE_KEYS = {
+    "env.n_passive": "it sets the number of UAVs, i.e. the agents and the observation and action shapes",
+    "env.kinematics.yaw_grid_deg": "it sets the number of actions per UAV",
+    "env.kinematics.pitch_grid_deg": "it sets the number of actions per UAV",
+    "env.sensing.power_levels_w": "it sets the active UAV's number of actions",
+    "env.kinematics.yaw_mode": "it changes what every yaw action does",
+    "env.obs.include_estimate": "it adds three entries to every observation",
+    "env.obs.include_time": "it adds an entry to every observation",
+    "env.obs.position_scale": "it rescales the observations the networks were trained on",
+    "env.obs.range_scale": "it rescales the observations the networks were trained on",
+}
 
 
 class ConfigError(ValueError):
@@ -274,6 +289,25 @@ class TrainConfig:
 
 
 @dataclass
+class ExperimentConfig:
+    """One of the paper's experiments (EXPERIMENTS.md; ``conf/experiment/``): what the x-axis sweeps,
+    whether a trained policy may be evaluated across it (``sweep_mode=evaluate``), and the statistics
+    its figure uses. ``name: null`` is a single run, not an experiment."""
+
+    name: Optional[str] = None
+    swept_key: Optional[str] = None  # dotted env/channel key of the x-axis, e.g. env.trajectory.speed_mps
+    values: List[Any] = field(default_factory=list)  # the x-axis values
+    nominal: Optional[Any] = None  # the value trained on under sweep_mode=evaluate
+    evaluable: bool = False  # [D] the swept key leaves the observation and action spaces unchanged
+    ci_level: float = 0.95  # bootstrap interval over seeds
+    bootstrap_resamples: int = 2000
+    bootstrap_seed: int = 0
+    converge_tolerance: float = 0.05  # [D] converged: the smoothed eval reward stays within this fraction of its final value
+    converge_window_evals: int = 3  # [D] trailing moving average over this many evaluations
+    episode_index: int = 0  # the evaluation scenario whose episode a run stores (Fig. 4 draws it)
+
+
+@dataclass
 class RootConfig:
     """The composed root of ``conf/config.yaml``."""
 
@@ -281,16 +315,37 @@ class RootConfig:
     device: str = "cpu"
     num_envs: int = 256  # scenarios stepping together in the training collector
     resume: Optional[str] = None  # a run directory to continue from its last checkpoint
+    auto_resume: bool = True  # a run whose directory already holds a checkpoint continues from it (requeued jobs)
+    sweep_mode: str = "retrain"  # [D] retrain | evaluate (EXPERIMENTS.md sweep protocol); presets set it
     env: EnvConfig = field(default_factory=EnvConfig)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+
+def _sweep_values(sweep_mode: str, values: Any, nominal: Any) -> str:
+    """Hydra sweeper string of an experiment's swept key (``${uavtrack_sweep:...}`` in
+    ``conf/experiment/*.yaml``): every value under ``retrain``, the nominal one under ``evaluate``
+    (the policy trained there is then evaluated at every value after training)."""
+    if sweep_mode not in SWEEP_MODES:
+        raise ConfigError("sweep_mode", sweep_mode, f"must be one of {list(SWEEP_MODES)}")
+    values = list(values)
+    if not values:
+        raise ConfigError("experiment.values", values, "must hold at least one value to sweep")
+    if sweep_mode == "evaluate":
+        if nominal is None:
+            raise ConfigError("experiment.nominal", nominal, "must be set for sweep_mode=evaluate")
+        return str(nominal)
+    return ",".join(str(v) for v in values)
 
 
 def register_configs() -> None:
     """Register the schema so ``conf/config.yaml`` (``defaults: [base_config, ...]``) is validated."""
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=RootConfig)
+    if not OmegaConf.has_resolver("uavtrack_sweep"):
+        OmegaConf.register_new_resolver("uavtrack_sweep", _sweep_values)
 
 
 register_configs()
@@ -416,6 +471,31 @@ def validate_train_config(cfg: "RootConfig") -> None:
            "must be >= 1")
     _check(t.threads >= 0, "train.threads", t.threads, "must be >= 0")
     _check(cfg.device == "cpu" or cfg.device.startswith("cuda"), "device", cfg.device, "must be cpu or cuda[:i]")
+    validate_experiment_config(cfg)
+
+
+def validate_experiment_config(cfg: "RootConfig") -> None:
+    """Range checks of ``sweep_mode`` and the ``experiment`` node; raises :class:`ConfigError`."""
+    x = cfg.experiment
+    _check(cfg.sweep_mode in SWEEP_MODES, "sweep_mode", cfg.sweep_mode, f"must be one of {list(SWEEP_MODES)}")
+    _check(0 < x.ci_level < 1, "experiment.ci_level", x.ci_level, "must lie in (0, 1)")
+    _check(x.bootstrap_resamples >= 1, "experiment.bootstrap_resamples", x.bootstrap_resamples, "must be >= 1")
+    _check(0 < x.converge_tolerance < 1, "experiment.converge_tolerance", x.converge_tolerance, "must lie in (0, 1)")
+    _check(x.converge_window_evals >= 1, "experiment.converge_window_evals", x.converge_window_evals, "must be >= 1")
+    _check(0 <= x.episode_index < cfg.train.eval_episodes, "experiment.episode_index", x.episode_index,
+           f"must lie in [0, train.eval_episodes={cfg.train.eval_episodes})")
+    if x.swept_key is not None:
+        _check(x.swept_key.split(".")[0] in ("env", "channel"), "experiment.swept_key", x.swept_key,
+               "must be a key of the scenario (env.* or channel.*)")
+        _check(len(x.values) >= 1, "experiment.values", list(x.values), "must hold at least one value")
+        if x.evaluable:
+            _check(x.swept_key not in SPACE_KEYS, "experiment.evaluable", x.evaluable,
+                   f"must be false: {x.swept_key} {SPACE_KEYS.get(x.swept_key)}")
+    if cfg.sweep_mode == "evaluate" and x.name is not None:
+        _check(x.evaluable and x.swept_key is not None, "sweep_mode", cfg.sweep_mode,
+               f"experiment {x.name} sweeps what a policy is trained on (its networks, trajectory or learning "
+               "curves), so only retrain is allowed")
+        _check(x.nominal is not None, "experiment.nominal", x.nominal, "must be set for sweep_mode=evaluate")
 
 
 def _check_known_keys(node: Any, schema: Any, prefix: str) -> None:

@@ -11,3 +11,4 @@ train:
   eval_every_batches: 25
   eval_episodes: 256
   checkpoint_every_batches: 25
+sweep_mode: retrain  # the paper protocol: one training per swept value

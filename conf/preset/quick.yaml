@@ -12,3 +12,4 @@ train:
   eval_episodes: 128
   checkpoint_every_batches: 5
   threads: 2
+sweep_mode: evaluate  # [D] experiments whose swept key allows it train once and evaluate at every value

@@ -11,3 +11,4 @@ train:
   eval_episodes: 8
   checkpoint_every_batches: 1
   progress: false
+sweep_mode: evaluate  # [D] experiments whose swept key allows it train once and evaluate at every value

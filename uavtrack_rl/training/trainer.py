@@ -247,33 +247,68 @@ def _flat_hparams(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
-    """The checkpoint of ``run_dir``; a missing one is a bad ``resume`` value."""
+def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
+    """The checkpoint of ``run_dir``; a missing or unsafe one is a bad value of ``key`` (the config key
+    or command-line argument that named the directory)."""
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
-        raise FileNotFoundError(f"invalid config value resume={str(run_dir)!r}: no {CHECKPOINT} there")
+        raise FileNotFoundError(f"invalid config value {key}={str(run_dir)!r}: no {CHECKPOINT} there")
     try:
         return torch.load(path, weights_only=True)  # never unpickles code: safe for runs made by others
     except Exception as err:  # torch raises UnpicklingError (and others) for objects it will not load
-        raise ValueError(f"invalid config value resume={str(run_dir)!r}: {path} holds more than tensors and "
+        raise ValueError(f"invalid config value {key}={str(run_dir)!r}: {path} holds more than tensors and "
                          f"plain containers, which this loader refuses ({type(err).__name__}: "
                          f"{str(err).splitlines()[0]})") from err
 
 
-def run(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
+# Keys that may differ between a run's checkpoint and the config that finds it (auto_resume).
+_RUNTIME_KEYS = ("resume", "auto_resume", "device")
+_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes")
+
+
+def _config_difference(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> str | None:
+    """The first key whose value differs between two config trees (``a.b: old -> new``), or None."""
+    for key in sorted(set(saved) | set(current)):
+        path = f"{prefix}{key}"
+        if path in _RUNTIME_KEYS or (prefix == "train." and key in _RUNTIME_TRAIN_KEYS):
+            continue
+        a, b = saved.get(key), current.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff = _config_difference(a, b, path + ".")
+            if diff:
+                return diff
+        elif a != b:
+            return f"{path}: {a!r} -> {b!r}"
+    return None
+
+
+def run(cfg: Any, run_dir: str | Path, choices: dict[str, str] | None = None) -> dict[str, Any]:
     """Entry point of ``train.py``: a new run in ``run_dir``, or ``cfg.resume`` continued in place
-    with the configuration it was started with."""
+    with the configuration it was started with. With ``auto_resume`` (default) a ``run_dir`` that
+    already holds a checkpoint of the same configuration continues from it (a requeued or restarted
+    cluster job). After training, an experiment's scenarios are evaluated into ``results.json``
+    (:mod:`uavtrack_rl.training.sweep`); ``choices`` are Hydra's config-group choices, recorded there."""
+    from uavtrack_rl.training import sweep
+
     state = None
     if cfg.resume:
         run_dir = Path(cfg.resume)
         state = read_checkpoint(run_dir)
         cfg = OmegaConf.create(state["config"])
         cfg.resume = str(run_dir)
+    elif cfg.get("auto_resume", True) and (Path(run_dir) / CHECKPOINT).exists():
+        state = read_checkpoint(run_dir, key="hydra.run.dir")
+        diff = _config_difference(state["config"], asdict(to_structured(cfg)))
+        if diff is not None:
+            raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: it holds a checkpoint of "
+                             f"another configuration ({diff}); use a new run directory, continue it with "
+                             f"resume={run_dir}, or set auto_resume=false to start it over")
     trainer = Trainer(cfg, run_dir, resume=state or False)
+    sweep.plan(trainer.cfg)  # every evaluation point validated before training
     if trainer.algo.trainable:
         trainer.logger.log_hparams(_flat_hparams(asdict(trainer.cfg)))
     results = trainer.train()
-    return results
+    return sweep.record_scenarios(trainer, results, choices)
 
 
 __all__ = ["Trainer", "run"]

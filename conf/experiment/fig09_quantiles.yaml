@@ -1,0 +1,19 @@
+# @package _global_
+# Fig. 9: ZD-RL's mean error vs its number of quantiles N, S-curve and C-curve, with the tau-grid
+# ablation (paper i/N vs midpoint). N sizes the network: retrain only.
+defaults:
+  - override /algo: zdrl
+experiment:
+  name: fig09_quantiles
+sweep_mode: retrain
+train:
+  threads: 1
+hydra:
+  sweep:
+    dir: multirun/${experiment.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweeper:
+    params:
+      env: s_curve,c_curve
+      algo.n_quantiles: 2,4,6,8,10
+      algo.tau_grid: paper,midpoint
+      seed: 0,1,2
