@@ -1,0 +1,414 @@
+"""The paper's experiments (issue 7): configs, the sweep protocol, the evaluation command, the figure
+command, launchers and the notebooks.
+
+The end-to-end tests share one set of smoke multiruns (``uavtrack_rl.experiments.smoke_results``:
+``preset=smoke``, one seed, two swept values), made once per session, two multiruns at a time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from uavtrack_rl.algorithms import ALGORITHMS
+from uavtrack_rl.config import ConfigError, to_structured, validate_env_config, validate_train_config
+from uavtrack_rl.envs import compose_config
+from uavtrack_rl.experiments import EXPERIMENTS, run_experiment, smoke_overrides, smoke_results
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESETS = ("smoke", "quick", "paper")
+ERROR_FIGURES = ("fig05_speed", "fig06_distance", "fig07_snr", "fig08_duration", "fig11_flight_energy")
+JOBLIB = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+FIG05_VALUES = [10.0, 22.0]
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _results(multirun: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(multirun.glob("*/results.json"))]
+
+
+@pytest.fixture(scope="session")
+def smoke_root(tmp_path_factory) -> Path:
+    """Every experiment under ``preset=smoke`` (Fig. 5 through the joblib launcher with 2 workers)."""
+    root = tmp_path_factory.mktemp("experiments")
+    smoke_results(root, extra={"fig05_speed": JOBLIB})
+    return root
+
+
+@pytest.fixture(scope="session")
+def fig05_retrain(tmp_path_factory) -> Path:
+    """Fig. 5 with ``sweep_mode=retrain``: one training per method and speed (seed 0)."""
+    out = tmp_path_factory.mktemp("retrain") / "fig05_speed"
+    proc = run_experiment("fig05_speed", out, ["algo=zdrl,vdn", "seed=0", f"experiment.values={FIG05_VALUES}",
+                                               "sweep_mode=retrain"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def figures_dir(smoke_root, tmp_path_factory) -> Path:
+    from uavtrack_rl.figures import draw_all
+
+    out = tmp_path_factory.mktemp("figures")
+    drawn, failed = draw_all(smoke_root, out, log=lambda message: None)
+    assert not failed, failed
+    return out
+
+
+# ------------------------------------------------------------------------------ composition
+def _sweep_jobs(name: str, preset: str, extra: list[str] = ()) -> tuple[list[list[str]], object]:
+    """The job override lists Hydra's basic sweeper launches for ``+experiment=name preset=preset``."""
+    from hydra import compose, initialize_config_dir
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    from uavtrack_rl import CONF_DIR
+
+    overrides = [f"+experiment={name}", f"preset={preset}", *extra]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides, return_hydra_config=True)
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params, resolve=True)
+    parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()] + overrides)
+    return BasicSweeper.split_arguments(parsed, None)[0], cfg
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_composes_under_every_preset(name, preset):
+    jobs, cfg = _sweep_jobs(name, preset)
+    root = to_structured({k: v for k, v in cfg.items() if k != "hydra"})
+    validate_env_config(root.env, root.channel)
+    validate_train_config(root)
+    assert root.experiment.name == name
+    x = root.experiment
+    methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6, "table4_complexity": 6}.get(name, 3)
+    seeds = 5 if name in ("fig12_learning_curves", "table4_complexity") else 3  # EXPERIMENTS.md
+    values = len(x.values) if x.swept_key and root.sweep_mode == "retrain" else 1
+    grid = {"fig04_trajectories": 4, "fig09_quantiles": 2 * 5 * 2, "fig10_channel": 3}.get(name, 1)
+    assert len(jobs) == methods * seeds * values * grid
+    # evaluate is the default under quick wherever the swept key allows it; paper retrains
+    assert root.sweep_mode == ("evaluate" if x.evaluable and preset != "paper" else "retrain")
+    first = to_structured(compose_config(jobs[0]))  # the first job's own composition validates too
+    validate_train_config(first)
+
+
+def test_evaluate_refused_where_the_sweep_is_not_a_scenario():
+    cfg = to_structured(compose_config(["+experiment=fig09_quantiles", "preset=quick", "sweep_mode=evaluate"]))
+    with pytest.raises(ConfigError) as err:
+        validate_train_config(cfg)
+    assert "sweep_mode" in str(err.value) and "fig09_quantiles" in str(err.value)
+
+
+def test_an_evaluate_point_out_of_range_stops_before_training():
+    from uavtrack_rl.training.sweep import plan
+
+    cfg = to_structured(compose_config(["+experiment=fig05_speed", "preset=smoke", "experiment.values=[10.0,-5.0]"]))
+    with pytest.raises(ConfigError) as err:
+        plan(cfg)
+    assert "env.trajectory.speed_mps" in str(err.value) and "-5.0" in str(err.value)
+
+
+def test_a_space_key_cannot_be_evaluable():
+    cfg = to_structured(compose_config(["preset=smoke", "experiment.name=x", "experiment.swept_key=env.n_passive",
+                                        "experiment.values=[4,5]", "experiment.nominal=4",
+                                        "experiment.evaluable=true"]))
+    with pytest.raises(ConfigError) as err:
+        validate_train_config(cfg)
+    assert "experiment.evaluable" in str(err.value) and "env.n_passive" in str(err.value)
+
+
+# ------------------------------------------------------------------------ end to end + figures
+def _check_point(name: str, multirun: Path, out: Path) -> None:
+    """Recompute one drawn point from the runs' results.json and find it in the figure's CSV."""
+    results = _results(multirun)
+    zd = [r for r in results if r["algo"] == "zdrl"]
+    assert zd, "every smoke experiment trains ZD-RL"
+    if name in ERROR_FIGURES or name == "fig09_quantiles":
+        rows = [r for r in _rows(out / f"{name}.csv") if r["kind"] == "method" and r["series"].startswith("zdrl")]
+        row = rows[0]
+        if name == "fig09_quantiles":
+            mine = [r for r in zd if str(float(r["config"]["algo"]["n_quantiles"])) == str(float(row["x"]))
+                    and r["trajectory"] == row["panel"] and row["series"].endswith(r["config"]["algo"]["tau_grid"])]
+            expected = sum(r["scenarios"][0]["eval"]["error_m"] for r in mine) / len(mine)
+        else:
+            per_seed = [s["eval"]["error_m"] for r in zd for s in r["scenarios"] if float(s["x"]) == float(row["x"])]
+            expected = sum(per_seed) / len(per_seed)
+        assert math.isclose(float(row["mean"]), expected, rel_tol=1e-12)
+        assert float(row["ci_low"]) <= float(row["mean"]) <= float(row["ci_high"])
+        refs = {r["series"] for r in _rows(out / f"{name}.csv") if r["kind"] == "reference"}
+        assert {"random", "pursuit"} <= refs  # every error figure draws the references
+        if any("planner" in s["reference"] for r in results for s in r["scenarios"]):
+            assert "planner" in refs
+    elif name == "fig04_trajectories":
+        rows = _rows(out / f"{name}.csv")
+        row = next(r for r in rows if r["method"] == "zdrl" and r["slot"] == "1")
+        run = next(r for r in zd if r["trajectory"] == row["trajectory"] and r["seed"] == int(row["seed"]))
+        episode = run["scenarios"][0]["episode"]
+        assert math.isclose(float(row["true_x_m"]), episode["target_m"][0][0], rel_tol=1e-12)
+        assert math.isclose(float(row["estimate_z_m"]), episode["estimate_m"][0][2], rel_tol=1e-12)
+        assert len([r for r in rows if r["method"] == "zdrl" and r["trajectory"] == row["trajectory"]]) == \
+            run["config"]["env"]["episode_slots"]
+    elif name in ("fig10_channel", "fig12_learning_curves"):
+        rows = [r for r in _rows(out / f"{name}.csv") if r["series"] == "zdrl"]
+        last = max(rows, key=lambda r: int(r["eval_index"]))
+        mine = [r for r in zd if name != "fig10_channel" or r["config"]["channel"]["name"] == last["panel"]]
+        expected = sum(r["history"][-1]["reward_sum"] for r in mine) / len(mine)
+        assert math.isclose(float(last["mean"]), expected, rel_tol=1e-12)
+        assert int(float(last["iterations"])) == mine[0]["iterations"]
+    else:  # table4_complexity
+        row = next(r for r in _rows(out / f"{name}.csv") if r["method"] == "zdrl")
+        expected = sum(r["time_per_iteration_s"] for r in zd) / len(zd)
+        assert math.isclose(float(row["time_per_iteration_s"]), expected, rel_tol=1e-12)
+        assert "| ZD-RL |" in (out / f"{name}.md").read_text()
+
+
+@pytest.mark.experiments
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_runs_end_to_end_and_its_figure_matches_the_runs(name, smoke_root, figures_dir):
+    from uavtrack_rl.figures.runs import expected_jobs
+
+    multirun = smoke_root / name
+    jobs = expected_jobs(multirun)
+    results = _results(multirun)
+    assert len(results) == len(jobs) >= 1  # every job of the sweep finished
+    assert all(r["experiment"]["name"] == name and r["experiment"]["preset"] == "smoke" for r in results)
+    for suffix in (".png", ".pdf", ".csv"):
+        path = figures_dir / f"{name}{suffix}"
+        assert path.exists() and path.stat().st_size > 0, path
+    _check_point(name, multirun, figures_dir)
+
+
+@pytest.mark.experiments
+def test_fig12_has_all_six_methods(smoke_root):
+    if "qtran" not in ALGORITHMS:
+        pytest.skip("QTRAN (algo=qtran) is not in this checkout's registry yet; Fig. 12 runs the other five")
+    assert {r["algo"] for r in _results(smoke_root / "fig12_learning_curves")} == \
+        {"zdrl", "vdn", "qmix", "qtran", "idqn", "mappo"}
+
+
+@pytest.mark.experiments
+def test_fig05_evaluate_trains_once_per_method_and_seed_and_matches_retrain(smoke_root, fig05_retrain, tmp_path):
+    from uavtrack_rl.figures import draw
+
+    evaluate, retrain = _results(smoke_root / "fig05_speed"), _results(fig05_retrain)
+    # evaluate: one training per (method, seed), each evaluated at every speed
+    assert sorted((r["algo"], r["seed"]) for r in evaluate) == [("vdn", 0), ("vdn", 1), ("zdrl", 0), ("zdrl", 1)]
+    assert all([s["x"] for s in r["scenarios"]] == FIG05_VALUES and r["iterations"] > 0 for r in evaluate)
+    assert all(r["config"]["env"]["trajectory"]["speed_mps"] == 10.0 for r in evaluate)  # trained at the nominal
+    # retrain: one training per (method, speed)
+    assert sorted((r["algo"], r["config"]["env"]["trajectory"]["speed_mps"]) for r in retrain) == \
+        [("vdn", 10.0), ("vdn", 22.0), ("zdrl", 10.0), ("zdrl", 22.0)]
+    assert all(len(r["scenarios"]) == 1 for r in retrain)
+    points = {}
+    for mode, multirun in (("evaluate", smoke_root / "fig05_speed"), ("retrain", fig05_retrain)):
+        draw("fig05_speed", multirun, tmp_path / mode)
+        points[mode] = sorted((r["series"], float(r["x"])) for r in _rows(tmp_path / mode / "fig05_speed.csv"))
+    assert points["evaluate"] == points["retrain"] and len(points["evaluate"]) == 4 * 2  # 2 methods + 2 refs
+    # the nominal point of evaluate and the same training of retrain see the same scenarios: equal references
+    ref = {m: [r for r in _rows(tmp_path / m / "fig05_speed.csv") if r["series"] == "pursuit"] for m in points}
+    assert [r["mean"] for r in ref["evaluate"]] == [r["mean"] for r in ref["retrain"]]
+
+
+# ---------------------------------------------------------------------- the evaluation command
+def _job(smoke_root: Path, algo: str = "zdrl", seed: int = 0) -> tuple[Path, dict]:
+    for path in sorted((smoke_root / "fig05_speed").glob("*/results.json")):
+        r = json.loads(path.read_text())
+        if r["algo"] == algo and r["seed"] == seed:
+            return path.parent, r
+    raise AssertionError("no such job")
+
+
+@pytest.mark.experiments
+def test_evaluate_command_reproduces_the_final_evaluation(smoke_root, tmp_path, capsys):
+    from uavtrack_rl.evaluate import main
+
+    run_dir, results = _job(smoke_root)
+    out = tmp_path / "nominal.json"
+    assert main([str(run_dir), "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    for key, value in results["eval"].items():
+        assert math.isclose(record["eval"][key], value, rel_tol=1e-9, abs_tol=1e-12), key
+    for ref in ("random", "pursuit"):
+        assert math.isclose(record["reference"][ref]["error_m"], results["reference"][ref]["error_m"], rel_tol=1e-9)
+    assert "zdrl" in capsys.readouterr().out
+    # at 22 m/s it reproduces sweep_mode=evaluate's point (the same code path)
+    assert main([str(run_dir), "env.trajectory.speed_mps=22", "--out", str(tmp_path / "v22.json")]) == 0
+    fast = json.loads((tmp_path / "v22.json").read_text())
+    point = next(s for s in results["scenarios"] if s["x"] == 22.0)
+    assert math.isclose(fast["eval"]["error_m"], point["eval"]["error_m"], rel_tol=1e-9)
+    assert fast["eval"]["error_m"] != record["eval"]["error_m"]
+
+
+@pytest.mark.experiments
+@pytest.mark.parametrize("override, key", [
+    ("env.n_passive=5", "env.n_passive"),
+    ("env.obs.include_estimate=true", "env.obs.include_estimate"),
+    ("env.kinematics.yaw_grid_deg=[-15,0,15]", "env.kinematics.yaw_grid_deg"),
+    ("algo.hidden_units=32", "algo.hidden_units"),
+    ("env.trajectory.speed_mps=-3", "env.trajectory.speed_mps"),
+    ("env.no_such_key=1", "env.no_such_key"),
+])
+def test_evaluate_command_refuses_what_the_policy_cannot_face(override, key, smoke_root, capsys):
+    from uavtrack_rl.evaluate import main
+
+    run_dir, _ = _job(smoke_root)
+    assert main([str(run_dir), override]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key in err
+
+
+def test_evaluate_command_refuses_a_checkpoint_that_needs_unpickling(tmp_path):
+    import torch
+
+    from uavtrack_rl.evaluate import evaluate_run
+
+    torch.save({"config": {}, "payload": Path("not/a/tensor")}, tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError) as err:
+        evaluate_run(tmp_path)
+    assert "RUN_DIR=" in str(err.value) and "refuses" in str(err.value)
+
+
+def test_distance_start_and_group_overrides_make_a_scenario():
+    from uavtrack_rl.training.sweep import scenario_config
+
+    base = to_structured(compose_config(["preset=smoke", "env.init.radius_m=800"]))
+    cfg = scenario_config(base, ["env.init.mode=distance", "env.init.distance_m=300", "channel=dense_urban", "env=line"])
+    assert (cfg.env.init.mode, cfg.env.init.distance_m) == ("distance", 300.0)
+    assert cfg.channel.name == "dense_urban" and cfg.channel.los_x == 12.08
+    assert cfg.env.trajectory.name == "line" and cfg.env.trajectory.speed_mps is None
+    assert cfg.env.init.radius_m == 800.0  # the run's own settings stay
+
+
+# --------------------------------------------------------------------------- figure command errors
+@pytest.mark.experiments
+def test_partial_multirun_gives_a_one_line_message(smoke_root, tmp_path, capsys):
+    from uavtrack_rl.figures.__main__ import main
+
+    partial = tmp_path / "fig05_speed"
+    shutil.copytree(smoke_root / "fig05_speed", partial)
+    victim = sorted(partial.glob("*/results.json"))[2]
+    victim.unlink()
+    assert main(["fig05_speed", str(partial), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "1 of 4 jobs" in err and f"#{victim.parent.name}" in err and "Traceback" not in err
+
+
+@pytest.mark.experiments
+def test_mixed_or_wrong_multirun_gives_a_one_line_message(smoke_root, tmp_path, capsys):
+    from uavtrack_rl.figures.__main__ import main
+
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    shutil.copytree(next((smoke_root / "fig06_distance").glob("0")), mixed / "0")
+    shutil.copytree(next((smoke_root / "fig07_snr").glob("0")), mixed / "1")
+    for args, words in ((["fig06_distance", str(mixed)], "mixes runs"),
+                        (["fig06_distance", str(smoke_root / "fig07_snr")], "holds fig07_snr runs"),
+                        (["fig06_distance", str(tmp_path / "nothing")], "is not a folder"),
+                        (["fig99", str(mixed)], "unknown figure")):
+        assert main([*args, "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err, err
+
+
+def test_statistics_follow_the_stated_rules():
+    from uavtrack_rl.figures.stats import convergence_index, percent_gain, smooth, summarize
+
+    # converged: the first evaluation after which the smoothed reward stays within 5 % of its final value
+    rewards = [-1000, -600, -300, -210, -200, -205, -198, -200]
+    smoothed = smooth(rewards, 1)
+    assert list(smoothed) == rewards
+    assert convergence_index(rewards, 0.05, 1) == 3  # -210 is within 10 of -200, -300 is not
+    assert convergence_index(rewards, 0.05, 3) == 5  # the 3-evaluation average reaches the band later
+    s = summarize([1.0, 2.0, 6.0], level=0.95, resamples=2000, seed=0)
+    assert s["mean"] == 3.0 and s["median"] == 2.0 and 1.0 <= s["ci_low"] < 3.0 < s["ci_high"] <= 6.0
+    one = summarize([4.0], level=0.95, resamples=100, seed=0)
+    assert one["ci_low"] == one["ci_high"] == 4.0
+    gain = percent_gain([60.0, 60.0], [100.0, 100.0], lower_is_better=True, level=0.95, resamples=100, seed=0)
+    assert gain["gain_pct"] == pytest.approx(40.0)
+    reward_gain = percent_gain([-60.0], [-100.0], lower_is_better=False, level=0.95, resamples=100, seed=0)
+    assert reward_gain["gain_pct"] == pytest.approx(40.0)
+
+
+# ------------------------------------------------------------------------ resume of a requeued job
+def test_a_restarted_job_continues_from_its_own_checkpoint(tmp_path):
+    from uavtrack_rl.training import run
+
+    overrides = ["algo=vdn", "preset=smoke", "train.threads=1"]
+    first = run(compose_config(overrides + ["train.max_minutes=0"]), tmp_path)  # stops after one batch
+    assert first["batches"] == 1 and (tmp_path / "checkpoint.pt").exists()
+    again = run(compose_config(overrides), tmp_path)  # the same job started again (e.g. requeued)
+    assert again["batches"] == 2 and again["frames"] == 960 and again["iterations"] == 4
+    assert [h["frames"] for h in again["history"]] == [0, 480, 960]
+    with pytest.raises(ValueError) as err:
+        run(compose_config(overrides + ["algo.lr=0.01"]), tmp_path)
+    assert "hydra.run.dir=" in str(err.value) and "algo.lr" in str(err.value)
+
+
+# ------------------------------------------------------------------------------------- launchers
+def test_slurm_launcher_preset_composes_with_its_cluster_settings():
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="extra [slurm] not installed")
+    from hydra import compose, initialize_config_dir
+
+    from uavtrack_rl import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", return_hydra_config=True,
+                      overrides=["hydra/launcher=slurm", "hydra.launcher.partition=gpu", "+experiment=fig05_speed"])
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher") and launcher.partition == "gpu"
+    for key in ("timeout_min", "gpus_per_node", "cpus_per_task", "array_parallelism"):
+        assert launcher[key] is not None
+
+
+def test_launcher_presets_name_their_settings():
+    from omegaconf import OmegaConf
+
+    slurm = OmegaConf.load(ROOT / "conf/hydra/launcher/slurm.yaml")
+    assert slurm.defaults == ["submitit_slurm"]
+    assert {"partition", "timeout_min", "gpus_per_node", "cpus_per_task", "array_parallelism"} <= set(slurm)
+    ray = OmegaConf.load(ROOT / "conf/hydra/launcher/ray.yaml")
+    assert ray.defaults == ["ray"] and {"num_cpus", "num_gpus"} <= set(ray.ray.remote)
+
+
+# ------------------------------------------------------------------------------------- notebooks
+def _execute(notebook: Path, cwd: Path, env: dict[str, str] | None = None) -> None:
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    nb = nbformat.read(notebook, as_version=4)
+    old = {k: os.environ.get(k) for k in (env or {})}
+    os.environ.update(env or {})
+    try:
+        nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
+                                resources={"metadata": {"path": str(cwd)}}).execute()
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
+    assert not errors
+
+
+def test_quickstart_notebook_executes(tmp_path):
+    _execute(ROOT / "notebooks" / "quickstart.ipynb", tmp_path)
+
+
+@pytest.mark.experiments
+def test_reproduce_paper_notebook_executes(smoke_root, tmp_path):
+    out = tmp_path / "figures"
+    _execute(ROOT / "notebooks" / "reproduce_paper.ipynb", tmp_path,
+             {"UAVTRACK_RESULTS": str(smoke_root), "UAVTRACK_FIGURES": str(out)})
+    assert {p.stem for p in out.glob("*.png")} == set(EXPERIMENTS)
