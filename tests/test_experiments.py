@@ -39,7 +39,10 @@ def _results(multirun: Path) -> list[dict]:
 
 @pytest.fixture(scope="session")
 def smoke_root(tmp_path_factory) -> Path:
-    """Every experiment under ``preset=smoke`` (Fig. 5 through the joblib launcher with 2 workers)."""
+    """Every experiment under ``preset=smoke`` (Fig. 5 through the joblib launcher with 2 workers).
+    ``UAVTRACK_TEST_SMOKE_ROOT`` names a folder made by the same call, to reuse while developing."""
+    if os.environ.get("UAVTRACK_TEST_SMOKE_ROOT"):
+        return Path(os.environ["UAVTRACK_TEST_SMOKE_ROOT"])
     root = tmp_path_factory.mktemp("experiments")
     smoke_results(root, extra={"fig05_speed": JOBLIB})
     return root
