@@ -11,7 +11,8 @@ experiment:
   nominal: 30
   evaluable: true
 train:
-  threads: 1
+  threads: 1            # [D] experiments run as a pool of parallel one-thread jobs
+  eval_every_batches: 1000000  # [D] evaluate at the start and the end only: the figure reads the final policy
 hydra:
   sweep:
     dir: multirun/${experiment.name}/${now:%Y-%m-%d_%H-%M-%S}

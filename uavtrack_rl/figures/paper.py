@@ -68,6 +68,16 @@ def _method_label(name: str) -> str:
     return METHOD_STYLE.get(name, (name, None, None))[0]
 
 
+TAU_LABELS = {"paper": "tau_i = i/N (paper)", "midpoint": "tau_i = (2i-1)/2N (midpoint)"}
+
+
+def _series_label(series: str) -> str:
+    """``zdrl`` -> ``ZD-RL``; ``zdrl, tau_grid=midpoint`` -> ``ZD-RL, tau_i = (2i-1)/2N (midpoint)``."""
+    method, _, variant = series.partition(", tau_grid=")
+    label = _method_label(method)
+    return f"{label}, {TAU_LABELS.get(variant, variant)}" if variant else label
+
+
 def _method_order(names: Iterable[str]) -> list[str]:
     order = list(METHOD_STYLE)
     return sorted(set(names), key=lambda n: (order.index(n) if n in order else len(order), n))
@@ -166,7 +176,8 @@ def draw_error_figure(rows: list[dict[str, Any]], x_label: str, title: str, theo
         for k, series in enumerate(methods + others):
             pts = [r for r in mine if r["series"] == series and r["kind"] == "method"]
             xs = [r["x"] for r in pts]
-            label, colour, marker = METHOD_STYLE.get(series, (series, f"C{k}", "o"))
+            _, colour, marker = METHOD_STYLE.get(series, (series, f"C{k}", "os^vD"[k % 5]))
+            label = _series_label(series)
             mean = np.array([r["mean"] for r in pts])
             err = np.array([[r["mean"] - r["ci_low"] for r in pts], [r["ci_high"] - r["mean"] for r in pts]])
             ax_mean.errorbar(xs, mean, yerr=err, color=colour, marker=marker, ms=4, lw=1.6, capsize=3, label=label)
@@ -272,7 +283,7 @@ def fig09_quantiles(runs: Sequence[Run], out: Path) -> list[Path]:
     return _error_experiment(
         "fig09_quantiles", runs, out, "number of quantiles N", "Fig. 9",
         x_of=lambda run, rec: run.config["algo"]["n_quantiles"], panel_of=lambda run: run.results["trajectory"],
-        series_of=lambda run: f"{run.algo} tau={run.config['algo']['tau_grid']}")
+        series_of=lambda run: f"{run.algo}, tau_grid={run.config['algo']['tau_grid']}")
 
 
 # ----------------------------------------------------------------------------------- Fig. 4 (3D)

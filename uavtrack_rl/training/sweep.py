@@ -191,12 +191,15 @@ def plan(cfg: RootConfig) -> list[tuple[list[str], RootConfig]]:
 
 def record_scenarios(trainer: Any, results: dict[str, Any], choices: dict[str, str] | None = None
                      ) -> dict[str, Any]:
-    """After training: evaluate ``trainer``'s final greedy policy at the experiment's points, add
-    ``experiment``, ``choices``, ``config`` and ``scenarios`` to ``results`` and rewrite ``results.json``."""
+    """After training an experiment's run (``experiment.name`` set): evaluate ``trainer``'s final greedy
+    policy at the experiment's points, add ``experiment``, ``choices``, ``config`` and ``scenarios`` to
+    ``results`` and rewrite ``results.json``. A single run's results are returned unchanged."""
     from uavtrack_rl.training.trainer import RESULTS
 
     cfg: RootConfig = trainer.cfg
     x = cfg.experiment
+    if x.name is None:  # a single run: results.json stays as the trainer wrote it
+        return results
     t0 = time.perf_counter()
     if trainer.algo.trainable:
         def policy_for(env):
