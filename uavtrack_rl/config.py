@@ -32,6 +32,7 @@ SPACE_KEYS = {
     "env.sensing.power_levels_w": "it sets the active UAV's number of actions",
     "env.kinematics.yaw_mode": "it changes what every yaw action does",
     "env.obs.include_estimate": "it adds three entries to every observation",
+    "env.obs.include_teammates": "it adds the teammates' positions to every observation",
     "env.obs.include_time": "it adds an entry to every observation",
     "env.obs.position_scale": "it rescales the observations the networks were trained on",
     "env.obs.range_scale": "it rescales the observations the networks were trained on",
