@@ -287,7 +287,9 @@ def test_distance_start_and_group_overrides_make_a_scenario():
     from uavtrack_rl.training.sweep import scenario_config
 
     base = to_structured(compose_config(["preset=smoke", "env.init.radius_m=800"]))
-    cfg = scenario_config(base, ["env.init.mode=distance", "env.init.distance_m=300", "channel=dense_urban", "env=line"])
+    cfg = scenario_config(base, ["env.init.mode=distance", "env.init.distance_m=300", "channel=dense_urban", "env=line",
+                                 "localization=ml"])
+    assert cfg.env.localization.name == "ml"
     assert (cfg.env.init.mode, cfg.env.init.distance_m) == ("distance", 300.0)
     assert cfg.channel.name == "dense_urban" and cfg.channel.los_x == 12.08
     assert cfg.env.trajectory.name == "line" and cfg.env.trajectory.speed_mps is None

@@ -13,9 +13,10 @@ Examples::
     python -m uavtrack_rl.evaluate RUN env.init.mode=distance env.init.distance_m=300 --out d300.json
     python -m uavtrack_rl.evaluate RUN channel=dense_urban env=c_curve
 
-An override may change the scenario (``env.*``, ``channel.*``, ``env=NAME``, ``channel=NAME``) and
-the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one that changes the observation or
-action space, or describes the training, is refused with the key and the reason.
+An override may change the scenario (``env.*``, ``channel.*``, ``env=NAME``, ``channel=NAME``,
+``localization=NAME``) and the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one
+that changes the observation or action space, or describes the training, is refused with the key
+and the reason.
 The same code evaluates the points of ``sweep_mode=evaluate`` (:mod:`uavtrack_rl.training.sweep`).
 """
 

@@ -9,8 +9,8 @@ and the experiments' ``sweep_mode``:
   (and the reference policies) are evaluated at every value of ``experiment.values``.
 
 A *point* is a list of override strings (``["env.trajectory.speed_mps=22"]``) applied to the trained
-run's configuration. An override may change the scenario (``env.*``, ``channel.*``, the ``env=`` and
-``channel=`` groups) and the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one that
+run's configuration. An override may change the scenario (``env.*``, ``channel.*``, the ``env=``,
+``channel=`` and ``localization=`` groups) and the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one that
 changes the observation or action space (:data:`uavtrack_rl.config.SPACE_KEYS`, or any key that
 changes the env's shapes) or describes the training is refused, naming the key and why.
 
@@ -49,8 +49,8 @@ from uavtrack_rl.training.evaluation import evaluate
 #: Reference policies evaluated beside every learned one, in this order, where the registry has them
 #: (``planner`` arrives with the learning-quality work; ALGORITHMS.md 5).
 REFERENCE_NAMES = ("random", "pursuit", "planner")
-#: Config groups an override may switch (their YAML is merged onto the run's own node).
-SCENARIO_GROUPS = ("env", "channel")
+#: Config groups an override may switch, and the node their YAML is merged onto (the run's own).
+SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.localization"}
 #: Non-scenario keys an override may set: they describe the evaluation, not the policy.
 EVALUATION_KEYS = ("train.eval_episodes", "train.eval_seed", "train.threads", "device")
 
@@ -85,18 +85,18 @@ def _refusal(key: str) -> str | None:
     if key in SPACE_KEYS:
         return f"the policy was trained with the run's value: {SPACE_KEYS[key]}"
     root = key.split(".")[0]
-    if root in SCENARIO_GROUPS or key in EVALUATION_KEYS:
+    if root in ("env", "channel") or key in SCENARIO_GROUPS or key in EVALUATION_KEYS:
         return None
     return ("it describes the training or the networks, not the scenario; allowed: env.*, channel.*, "
-            f"env=NAME, channel=NAME, {', '.join(EVALUATION_KEYS)}")
+            f"{', '.join(g + '=NAME' for g in SCENARIO_GROUPS)}, {', '.join(EVALUATION_KEYS)}")
 
 
 def scenario_config(base: RootConfig | dict[str, Any], overrides: Sequence[str], what: str = "override"
                     ) -> RootConfig:
     """The trained run's config ``base`` with ``overrides`` applied, validated.
 
-    ``env=NAME`` / ``channel=NAME`` merge ``conf/<group>/NAME.yaml`` onto the run's own node (so the
-    run's other settings, e.g. a fixed-distance start, stay). Raises :class:`ConfigError` naming the
+    ``env=NAME`` / ``channel=NAME`` / ``localization=NAME`` merge ``conf/<group>/NAME.yaml`` onto the
+    run's own node (so the run's other settings, e.g. a fixed-distance start, stay). Raises :class:`ConfigError` naming the
     key for a refused key, an unknown key, an out-of-range value or a change of the env's shapes.
     """
     tree = OmegaConf.create(asdict(base) if isinstance(base, RootConfig) else base)
@@ -109,7 +109,9 @@ def scenario_config(base: RootConfig | dict[str, Any], overrides: Sequence[str],
             if not path.exists():
                 options = sorted(p.stem for p in (CONF_DIR / key).glob("*.yaml"))
                 raise ConfigError(key, value, f"must be one of {options}")
-            tree[key] = OmegaConf.merge(tree[key], OmegaConf.load(path))
+            node = SCENARIO_GROUPS[key]
+            OmegaConf.update(tree, node, OmegaConf.merge(OmegaConf.select(tree, node), OmegaConf.load(path)),
+                             merge=False)
         else:
             if OmegaConf.select(tree, key, default="__missing__") == "__missing__":
                 raise ConfigError(key, value, "unknown key")
