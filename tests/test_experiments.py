@@ -95,7 +95,8 @@ def test_every_experiment_composes_under_every_preset(name, preset):
     validate_train_config(root)
     assert root.experiment.name == name
     x = root.experiment
-    methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6, "table4_complexity": 6}.get(name, 3)
+    methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6,
+               "table4_complexity": 6}.get(name, 3)
     seeds = 5 if name in ("fig12_learning_curves", "table4_complexity") else 3  # EXPERIMENTS.md
     values = len(x.values) if x.swept_key and root.sweep_mode == "retrain" else 1
     grid = {"fig04_trajectories": 4, "fig09_quantiles": 2 * 5 * 2, "fig10_channel": 3}.get(name, 1)

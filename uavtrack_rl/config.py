@@ -317,7 +317,7 @@ class ExperimentConfig:
     ci_level: float = 0.95  # bootstrap interval over seeds
     bootstrap_resamples: int = 2000
     bootstrap_seed: int = 0
-    converge_tolerance: float = 0.05  # [D] converged: the smoothed eval reward stays within this fraction of its final value
+    converge_tolerance: float = 0.05  # [D] converged: the smoothed eval reward stays within this fraction of the final
     converge_window_evals: int = 3  # [D] trailing moving average over this many evaluations
     episode_index: int = 0  # the evaluation scenario whose episode a run stores (Fig. 4 draws it)
 

@@ -312,7 +312,8 @@ def fig04_trajectories(runs: Sequence[Run], out: Path) -> list[Path]:
                 rows.append({"trajectory": traj, "method": method, "seed": mine[0].seed, "scenario": ep["index"],
                              "slot": slot + 1, "true_x_m": true[slot, 0], "true_y_m": true[slot, 1],
                              "true_z_m": true[slot, 2], "estimate_x_m": est[slot, 0], "estimate_y_m": est[slot, 1],
-                             "estimate_z_m": est[slot, 2], "error_m": ep["error_m"][slot], "crlb_m": ep["crlb_m"][slot]})
+                             "estimate_z_m": est[slot, 2], "error_m": ep["error_m"][slot],
+                             "crlb_m": ep["crlb_m"][slot]})
             errors = [r.results["scenarios"][0]["eval"]["error_m"] for r in mine]
             summary.append({"panel": traj, "series": method, "kind": "method", "x": "",
                             **summarize(errors, **stats), "seeds": [r.seed for r in mine], "values": errors,
@@ -424,7 +425,11 @@ def _curve_experiment(name: str, runs: Sequence[Run], out: Path, title: str, pan
 def fig10_channel(runs: Sequence[Run], out: Path) -> list[Path]:
     """Fig. 10 (a-c): sum of rewards vs iterations, one panel per channel environment."""
     order = ["suburban", "urban", "dense_urban", "paper"]
-    runs = sorted(runs, key=lambda r: order.index(r.config["channel"]["name"]) if r.config["channel"]["name"] in order else 9)
+    def rank(run: Run) -> int:
+        name = run.config["channel"]["name"]
+        return order.index(name) if name in order else len(order)
+
+    runs = sorted(runs, key=rank)
     return _curve_experiment("fig10_channel", runs, out, "Fig. 10", lambda run: run.config["channel"]["name"])
 
 
@@ -470,7 +475,8 @@ def table4_complexity(runs: Sequence[Run], out: Path) -> list[Path]:
                      "total_time_to_converge_s": s_tot["mean"], "total_time_ci": [s_tot["ci_low"], s_tot["ci_high"]],
                      "iterations_total": float(np.mean([r.results["iterations"] for r in mine])),
                      "seeds": [r.seed for r in mine], "time_per_iteration_values": tpi, "iterations_values": iters,
-                     "paper_time_per_iteration_s": paper[0], "paper_iterations": paper[1], "paper_total_time_s": paper[2]})
+                     "paper_time_per_iteration_s": paper[0], "paper_iterations": paper[1],
+                     "paper_total_time_s": paper[2]})
     paths = [_write_csv(out / f"{name}.csv", TABLE4_FIELDS, rows)]
     md = [f"Table IV ({runs[0].experiment.get('preset')} budget, {len(runs)} runs; converged: the first evaluation "
           f"after which the {x['converge_window_evals']}-evaluation moving average of the evaluation sum of rewards "

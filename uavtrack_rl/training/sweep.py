@@ -10,9 +10,10 @@ and the experiments' ``sweep_mode``:
 
 A *point* is a list of override strings (``["env.trajectory.speed_mps=22"]``) applied to the trained
 run's configuration. An override may change the scenario (``env.*``, ``channel.*``, the ``env=``,
-``channel=`` and ``localization=`` groups) and the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one that
-changes the observation or action space (:data:`uavtrack_rl.config.SPACE_KEYS`, or any key that
-changes the env's shapes) or describes the training is refused, naming the key and why.
+``channel=`` and ``localization=`` groups) and the evaluation set (``train.eval_episodes``,
+``train.eval_seed``); one that changes the observation or action space
+(:data:`uavtrack_rl.config.SPACE_KEYS`, or any key that changes the env's shapes) or describes the
+training is refused, naming the key and why.
 
 Each evaluated scenario becomes one record of ``results.json``'s ``scenarios`` list::
 
@@ -47,7 +48,7 @@ from uavtrack_rl.envs import UAVTrackingEnv, make_env
 from uavtrack_rl.training.evaluation import evaluate
 
 #: Reference policies evaluated beside every learned one, in this order, where the registry has them
-#: (``planner`` arrives with the learning-quality work; ALGORITHMS.md 5).
+#: (ALGORITHMS.md 5).
 REFERENCE_NAMES = ("random", "pursuit", "planner")
 #: Config groups an override may switch, and the node their YAML is merged onto (the run's own).
 SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.localization"}
@@ -96,8 +97,8 @@ def scenario_config(base: RootConfig | dict[str, Any], overrides: Sequence[str],
     """The trained run's config ``base`` with ``overrides`` applied, validated.
 
     ``env=NAME`` / ``channel=NAME`` / ``localization=NAME`` merge ``conf/<group>/NAME.yaml`` onto the
-    run's own node (so the run's other settings, e.g. a fixed-distance start, stay). Raises :class:`ConfigError` naming the
-    key for a refused key, an unknown key, an out-of-range value or a change of the env's shapes.
+    run's own node (so the run's other settings, e.g. a fixed-distance start, stay). Raises
+    :class:`ConfigError` naming the key for a refused key, an unknown key or an out-of-range value.
     """
     tree = OmegaConf.create(asdict(base) if isinstance(base, RootConfig) else base)
     for key, value in _parse(overrides, what):
