@@ -95,7 +95,8 @@ def test_every_experiment_composes_under_every_preset(name, preset):
     validate_train_config(root)
     assert root.experiment.name == name
     x = root.experiment
-    methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6, "table4_complexity": 6}.get(name, 3)
+    methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6,
+               "table4_complexity": 6}.get(name, 3)
     seeds = 5 if name in ("fig12_learning_curves", "table4_complexity") else 3  # EXPERIMENTS.md
     values = len(x.values) if x.swept_key and root.sweep_mode == "retrain" else 1
     grid = {"fig04_trajectories": 4, "fig09_quantiles": 2 * 5 * 2, "fig10_channel": 3}.get(name, 1)
@@ -287,7 +288,9 @@ def test_distance_start_and_group_overrides_make_a_scenario():
     from uavtrack_rl.training.sweep import scenario_config
 
     base = to_structured(compose_config(["preset=smoke", "env.init.radius_m=800"]))
-    cfg = scenario_config(base, ["env.init.mode=distance", "env.init.distance_m=300", "channel=dense_urban", "env=line"])
+    cfg = scenario_config(base, ["env.init.mode=distance", "env.init.distance_m=300", "channel=dense_urban", "env=line",
+                                 "localization=ml"])
+    assert cfg.env.localization.name == "ml"
     assert (cfg.env.init.mode, cfg.env.init.distance_m) == ("distance", 300.0)
     assert cfg.channel.name == "dense_urban" and cfg.channel.los_x == 12.08
     assert cfg.env.trajectory.name == "line" and cfg.env.trajectory.speed_mps is None
