@@ -213,3 +213,33 @@ def test_other_specs_fall_back_to_egreedy_module():
     with set_exploration_type(ExplorationType.RANDOM):
         action = explore(td)["action"]
     assert (action.sum(-1) == 1).all() and action[:, 1:].any()
+
+
+# --- the greedy half -------------------------------------------------------------------------
+
+
+def test_fast_q_value_module_equals_q_value_module():
+    """max(-1).indices is torch.argmax: the first maximal allowed action, ties, -inf, NaN included."""
+    from torchrl.modules import QValueModule
+
+    from uavtrack_rl.modules import FastQValueModule
+
+    torch.manual_seed(0)
+    scenarios = 4096
+    values = torch.randn(scenarios, A, U)
+    values[::3] = values[::3].round()  # many ties
+    values[1::7, :, 5] = float("nan")
+    values[2::11] = -float("inf")
+    mask = random_mask(scenarios)
+    spec = make_agents_action_spec(A, U, batch_shape=(scenarios,))
+    keys = dict(action_value_key=("agents", "action_value"), action_mask_key=("agents", "action_mask"),
+                out_keys=[("agents", "action"), ("agents", "action_value"), ("agents", "chosen_action_value")],
+                spec=spec, action_space="categorical")
+    outs = []
+    for cls in (QValueModule, FastQValueModule):
+        td = observe(mask)
+        td["agents", "action_value"] = values.clone()
+        outs.append(cls(**keys)(td))
+    for key in keys["out_keys"]:
+        assert torch.equal(outs[1][key], outs[0][key]) or torch.allclose(outs[1][key], outs[0][key], equal_nan=True)
+    assert torch.equal(outs[1]["agents", "action"], outs[0]["agents", "action"])

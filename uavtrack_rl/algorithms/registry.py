@@ -1,8 +1,9 @@
 """One small builder per method (ALGORITHMS.md): policy, exploration, loss, target updater.
 
-Library pieces used as they are: TorchRL's ``MultiAgentMLP``, ``QValueModule``, ``EGreedyModule``,
-``VDNMixer``, ``QMixer``, ``QMixerLoss``, ``DQNLoss``, ``HardUpdate``/``SoftUpdate``. This project
-adds the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss (``uavtrack_rl.modules`` /
+Library pieces used as they are: TorchRL's ``QValueModule``, ``VDNMixer``, ``QMixer``, ``QMixerLoss``,
+``DQNLoss``, ``HardUpdate``/``SoftUpdate``; ``MultiAgentMLP`` and ``EGreedyModule`` with faster
+drop-in evaluations (``StackedMultiAgentMLP``, ``MaskedEGreedyModule``, issue 10). This project adds
+the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss (``uavtrack_rl.modules`` /
 ``uavtrack_rl.objectives``) and the scripted reference policies (``uavtrack_rl.algorithms.scripted``).
 """
 
@@ -22,7 +23,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import make_q_policies, make_zd_mixer_module, make_zdrl_actor
+from uavtrack_rl.modules import StackedMultiAgentMLP, make_q_policies, make_zd_mixer_module, make_zdrl_actor
 from uavtrack_rl.objectives import ZDRLLoss
 
 GROUP = "agents"
@@ -52,10 +53,14 @@ class Algorithm:
 
 
 def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAgentMLP:
-    """Per-UAV MLPs with separate weights (no parameter sharing, as in the paper)."""
-    return MultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=n_outputs, n_agents=env.n_agents,
-                         centralized=False, share_params=False, depth=cfg.hidden_layers,
-                         num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
+    """Per-UAV MLPs with separate weights (no parameter sharing, as in the paper).
+
+    TorchRL's ``MultiAgentMLP`` evaluated as one batched matmul per layer instead of ``vmap``
+    (:class:`~uavtrack_rl.modules.StackedMultiAgentMLP`: same parameters, same outputs).
+    """
+    return StackedMultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=n_outputs, n_agents=env.n_agents,
+                                centralized=False, share_params=False, depth=cfg.hidden_layers,
+                                num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
 
 
 def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):

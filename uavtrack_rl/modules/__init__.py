@@ -1,6 +1,8 @@
 """Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), exploration."""
 
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
+from uavtrack_rl.modules.greedy import FastQValueModule
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -12,10 +14,12 @@ from uavtrack_rl.modules.quantile import (
 from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_module
 
 __all__ = [
+    "FastQValueModule",
     "MEAN_MIXERS",
     "MaskedEGreedyModule",
     "MaskedQuantileMean",
     "QuantileAgentNet",
+    "StackedMultiAgentMLP",
     "ZDMixer",
     "ZDRLActor",
     "make_agents_action_spec",

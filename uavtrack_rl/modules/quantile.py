@@ -20,9 +20,9 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, Composite
-from torchrl.modules import MultiAgentMLP, QValueModule
-
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule
+from uavtrack_rl.modules.greedy import FastQValueModule
 
 __all__ = [
     "QuantileAgentNet",
@@ -87,7 +87,8 @@ class _GatheredHead(torch.autograd.Function):
 class QuantileAgentNet(nn.Module):
     """Per-agent quantile networks, one set of weights per agent, evaluated in one batched call.
 
-    Holds a TorchRL :class:`~torchrl.modules.MultiAgentMLP` (``centralized=False``,
+    Holds a TorchRL :class:`~torchrl.modules.MultiAgentMLP` (as
+    :class:`~uavtrack_rl.modules.StackedMultiAgentMLP`; ``centralized=False``,
     ``share_params=False``): agent ``m`` sees only its own observation ``o_m`` and owns its
     parameters ``omega_m`` (the paper's Algorithm 1 trains one DNN per UAV). The stacked
     per-agent parameters are evaluated with one batched matmul per layer, which also gives two
@@ -140,7 +141,7 @@ class QuantileAgentNet(nn.Module):
         self.n_agents = n_agents
         self.n_actions = n_actions
         self.n_quantiles = n_quantiles
-        self.mlp = MultiAgentMLP(
+        self.mlp = StackedMultiAgentMLP(
             n_agent_inputs=obs_dim,
             n_agent_outputs=n_actions * n_quantiles,
             n_agents=n_agents,
@@ -151,33 +152,15 @@ class QuantileAgentNet(nn.Module):
             activation_class=activation_class,
             device=device,
         )
-        # layer plan of the per-agent MLP: ("linear", params key) or ("act", module)
-        plan: list[tuple[str, str | nn.Module]] = []
-        for index, layer in enumerate(self.mlp._empty_net):
-            if isinstance(layer, nn.Linear):
-                plan.append(("linear", str(index)))
-            elif next(layer.parameters(), None) is None and next(layer.buffers(), None) is None:
-                plan.append(("act", layer))
-            else:
-                raise TypeError(f"QuantileAgentNet supports Linear + activations, got {layer}.")
-        if plan[-1][0] != "linear":
-            raise TypeError("QuantileAgentNet expects the MLP to end with its Linear head.")
-        self._body_plan = plan[:-1]
-        self._head_key = plan[-1][1]
+        if not self.mlp.stacked:
+            raise TypeError("QuantileAgentNet supports Linear layers + parameter-free activations only.")
+        self._head_key = self.mlp.head_key
 
     def _hidden(
         self, observation: torch.Tensor, params: TensorDictBase
     ) -> tuple[torch.Tensor, torch.Size]:
         """Last hidden layer, agent-major ``(A, B', H)`` with ``B' = prod(*B)``, and ``*B``."""
-        batch_shape = observation.shape[:-2]
-        x = observation.reshape(-1, self.n_agents, self.obs_dim).transpose(0, 1)
-        for kind, item in self._body_plan:
-            if kind == "linear":
-                layer = params[item]
-                x = torch.baddbmm(layer["bias"].unsqueeze(1), x, layer["weight"].transpose(1, 2))
-            else:
-                x = item(x)
-        return x, batch_shape
+        return self.mlp.hidden(observation, params)
 
     def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``."""
@@ -188,7 +171,7 @@ class QuantileAgentNet(nn.Module):
 
     def _to_batch_major(self, x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """``(A, B', *F)`` -> ``(*B, A, *F)``."""
-        return x.transpose(0, 1).reshape(*batch_shape, self.n_agents, *x.shape[2:])
+        return self.mlp.to_batch_major(x, batch_shape)
 
     def _to_agent_major(self, x: torch.Tensor, n_trailing: int) -> torch.Tensor:
         """``(*B, A, *F)`` (``len(F) = n_trailing``) -> ``(A, B', *F)``."""
@@ -366,8 +349,9 @@ def make_q_policies(
 ) -> tuple[TensorDictSequential, TensorDictSequential]:
     """Greedy and epsilon-greedy policies over a value network writing ``(group, "action_value")``.
 
-    The greedy policy is ``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule`
-    (argmax over allowed actions, writes ``(group, "action")`` and ``(group, "chosen_action_value")``);
+    The greedy policy is ``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule` (as
+    :class:`~uavtrack_rl.modules.FastQValueModule`: argmax over allowed actions, writes
+    ``(group, "action")`` and ``(group, "chosen_action_value")``);
     the exploration policy appends :class:`~uavtrack_rl.modules.MaskedEGreedyModule`
     (EGreedyModule's API and schedule; random draws uniform among the allowed actions, one coin
     per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
@@ -378,7 +362,7 @@ def make_q_policies(
     action_value_key, action_key = (group, "action_value"), (group, "action")
     policy = TensorDictSequential(
         value_network,
-        QValueModule(
+        FastQValueModule(
             action_value_key=action_value_key,
             action_mask_key=action_mask_key,
             out_keys=[action_key, action_value_key, (group, "chosen_action_value")],
