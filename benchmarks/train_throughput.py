@@ -1,47 +1,95 @@
-"""Training throughput per method: seconds per gradient update at batch 512, env frames/s.
+"""Training throughput per method: collection rates beside the update time, in one run (issue 10).
 
-Run: ``python benchmarks/train_throughput.py [--threads 2] [--updates 50]``. Every method runs in
-the same process on the same machine, on the same replay data shape. Prints a table, then (last
-line) one JSON object ``{"zdrl": {"s_per_update": ..., "frames_per_s": ...}, "vdn": {...}, ...}``.
+For every method and every scenario count E, in one process on one machine:
+
+- **bare env**: ``step_and_maybe_reset`` with fixed pre-drawn (allowed) actions, no policy;
+- **greedy + env**: the greedy policy (evaluation's) under ``torch.no_grad()`` and
+  ``ExplorationType.DETERMINISTIC``, then the env step;
+- **eps-greedy + env**: the exploration policy (the collector's) at a fixed epsilon (0.5), under
+  ``ExplorationType.RANDOM``;
+- **collector**: TorchRL's ``Collector`` with the exploration policy (the trainer's path, its
+  bookkeeping included), frames per second over whole batches of ``E x 10`` frames;
+- **ms/update**: one gradient update at batch 512 (buffer sampling, loss, backward, grad-norm clip,
+  fused Adam), as the trainer does it.
+
+The three loops are timed in rotation (``--rounds``) and the median rate is reported, so that a
+shared machine's drift hits every column alike. ``--reference`` adds TorchRL's ``EGreedyModule``
+in place of the project's exploration and, for ZD-RL, the greedy action from the full ``U x N``
+quantile head: the state before issue 10, measured in the same process.
+
+Run: ``python benchmarks/train_throughput.py [--threads 2] [--sizes 256 4096] [--reference]``.
+Prints a table, the issue's bars, then (last line) one JSON object with every figure.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import statistics
 import time
+from typing import Callable
 
 import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import EGreedyModule
 
 from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.modules import MaskedQuantileMean
 from uavtrack_rl.training.trainer import BUFFER_KEYS
 
 METHODS = ("zdrl", "vdn", "qmix", "idqn")
+ACTION, MASK = ("agents", "action"), ("agents", "action_mask")
 
 
-def bench(method: str, updates: int, batch_size: int, num_envs: int, batches: int) -> dict[str, float]:
-    cfg = to_structured(compose_config([f"algo={method}", f"num_envs={num_envs}"]))
-    torch.manual_seed(0)
-    env = make_env(cfg, num_envs=num_envs, seed=0)
-    algo = build_algorithm(env, cfg.algo, total_frames=10**6)
-    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)  # as the trainer
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(), batch_size=batch_size)
-    frames_per_batch = num_envs * 10
-    collector = Collector(env, algo.exploration_policy, frames_per_batch=frames_per_batch,
+def collection_rate(env, policy: Callable | None, steps: int, mode: ExplorationType) -> float:
+    """Scenario-steps per second of ``steps`` calls of policy + ``step_and_maybe_reset``."""
+    spec = env.full_action_spec[ACTION]
+    actions = [spec.rand() for _ in range(8)]  # allowed actions, drawn before the clock starts
+    td = env.reset()
+    with torch.no_grad(), set_exploration_type(mode):
+        for i in range(2 + steps):  # two steps warm up
+            if i == 2:
+                start = time.perf_counter()
+            if policy is None:
+                td.set(ACTION, actions[i % len(actions)])
+            else:
+                td = policy(td)
+            _, td = env.step_and_maybe_reset(td)
+    return steps * env.num_envs / (time.perf_counter() - start)
+
+
+def collector_rate(env, policy, batches: int) -> float:
+    frames_per_batch = env.num_envs * 10
+    collector = Collector(env, policy, frames_per_batch=frames_per_batch,
                           total_frames=frames_per_batch * (batches + 1), auto_register_policy_transforms=False)
-    collect_times = []
-    start = time.perf_counter()
-    for i, data in enumerate(collector):
+    elapsed, start = 0.0, time.perf_counter()
+    for i, _ in enumerate(collector):
         if i:  # the first batch warms up
-            collect_times.append(time.perf_counter() - start)
-        buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
+            elapsed += time.perf_counter() - start
         start = time.perf_counter()
     collector.shutdown()
-    update_times = []
+    return frames_per_batch * batches / elapsed
+
+
+def update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
+    """Median seconds of one gradient update, on replay data collected by the method's policy."""
+    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)  # as the trainer
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(),
+                                    batch_size=batch_size)
+    frames = max(2 * batch_size, env.num_envs * 10)
+    collector = Collector(env, algo.exploration_policy, frames_per_batch=frames, total_frames=frames,
+                          auto_register_policy_transforms=False)
+    for data in collector:
+        buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
+    collector.shutdown()
+    times = []
     for i in range(updates + 5):
         t0 = time.perf_counter()
         batch = buffer.sample()
@@ -53,31 +101,108 @@ def bench(method: str, updates: int, batch_size: int, num_envs: int, batches: in
         torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), cfg.algo.grad_clip_norm)
         optim.step()
         if i >= 5:
-            update_times.append(time.perf_counter() - t0)
-    update_times.sort()
-    return {"s_per_update": update_times[len(update_times) // 2],
-            "frames_per_s": frames_per_batch * len(collect_times) / sum(collect_times)}
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def reference_policies(algo, method: str, eps: float) -> dict[str, Callable]:
+    """The pre-issue-10 acting paths on the same parameters: TorchRL's EGreedyModule, and for
+    ZD-RL the greedy action from the full U x N head (quantiles, then their masked mean)."""
+    greedy = algo.policy
+    if method == "zdrl":
+        acting, q_value = algo.policy[0], algo.policy[1]
+        full_head = TensorDictSequential(
+            TensorDictModule(acting.module, in_keys=acting.in_keys, out_keys=[("agents", "action_quantiles")]),
+            TensorDictModule(MaskedQuantileMean(), in_keys=[("agents", "action_quantiles"), MASK],
+                             out_keys=acting.out_keys))
+        greedy = TensorDictSequential(full_head, q_value)
+    explore = algo.exploration
+    egreedy = EGreedyModule(explore.spec.clone(), eps, eps, action_key=ACTION, action_mask_key=MASK)
+    return {"greedy_ref": greedy, "eps_ref": TensorDictSequential(greedy, egreedy)}
+
+
+def bench(method: str, num_envs: int, args) -> dict[str, float]:
+    cfg = to_structured(compose_config([f"algo={method}", f"num_envs={num_envs}", *args.overrides]))
+    torch.manual_seed(0)
+    env = make_env(cfg, num_envs=num_envs, seed=0)
+    algo = build_algorithm(env, cfg.algo, total_frames=10**6)
+    algo.exploration.eps.fill_(args.eps)
+    loops = {"bare": (None, ExplorationType.RANDOM),
+             "greedy": (algo.policy, ExplorationType.DETERMINISTIC),
+             "eps_greedy": (algo.exploration_policy, ExplorationType.RANDOM)}
+    if args.reference:
+        ref = reference_policies(algo, method, args.eps)
+        loops["greedy_ref"] = (ref["greedy_ref"], ExplorationType.DETERMINISTIC)
+        loops["eps_ref"] = (ref["eps_ref"], ExplorationType.RANDOM)
+    steps = max(5, args.scenario_steps // num_envs)
+    rates: dict[str, list[float]] = {name: [] for name in loops}
+    for _ in range(args.rounds):
+        for name, (policy, mode) in loops.items():
+            rates[name].append(collection_rate(env, policy, steps, mode))
+    out = {name: statistics.median(values) for name, values in rates.items()}
+    out.update({f"{name}_range": [min(values), max(values)] for name, values in rates.items()})
+    out["collector"] = collector_rate(env, algo.exploration_policy, args.batches)
+    return out
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--threads", type=int, default=2)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (CI machine: 2)")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096], help="scenario counts E")
+    parser.add_argument("--eps", type=float, default=0.5, help="epsilon of the exploration policy")
+    parser.add_argument("--scenario-steps", type=int, default=40_960,
+                        help="scenario-steps per timed loop (E=4096: 10 env steps)")
+    parser.add_argument("--rounds", type=int, default=3, help="rotations of the timed loops (median)")
+    parser.add_argument("--batches", type=int, default=2, help="collector batches timed per method and E")
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--batch-size", type=int, default=512)
-    parser.add_argument("--num-envs", type=int, default=256)
-    parser.add_argument("--batches", type=int, default=3, help="collector batches timed per method")
-    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--reference", action="store_true",
+                        help="also time TorchRL's EGreedyModule and ZD-RL's full-head greedy action")
+    parser.add_argument("--overrides", nargs="*", default=["env=s_curve"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    results = {}
-    print(f"{'method':>7} {'ms/update':>10} {'env frames/s':>13}")
+    result: dict = {"threads": args.threads, "cpu": platform.processor() or platform.machine(),
+                    "torch": torch.__version__, "eps": args.eps, "loadavg_start": os.getloadavg()[0],
+                    "methods": {}}
+    head = f"{'method':>6} {'E':>5} {'bare env':>10} {'greedy+env':>11} {'eps+env':>10} {'eps/bare':>8} {'collector':>10}"
+    if args.reference:
+        head += f" {'greedy ref':>11} {'eps ref':>10}"
+    print(head + f" {'ms/update':>9}   (scenario-steps/s; eps = {args.eps})")
     for method in args.methods:
-        r = bench(method, args.updates, args.batch_size, args.num_envs, args.batches)
-        results[method] = r
-        print(f"{method:>7} {1e3 * r['s_per_update']:>10.2f} {r['frames_per_s']:>13,.0f}")
-    if "zdrl" in results and "vdn" in results:
-        print(f"ZD-RL / VDN time per update: {results['zdrl']['s_per_update'] / results['vdn']['s_per_update']:.2f}")
-    print(json.dumps(results))
+        per_e = {}
+        for num_envs in args.sizes:
+            per_e[str(num_envs)] = bench(method, num_envs, args)
+        cfg = to_structured(compose_config([f"algo={method}", *args.overrides]))
+        torch.manual_seed(0)
+        env = make_env(cfg, num_envs=256, seed=0)
+        algo = build_algorithm(env, cfg.algo, total_frames=10**6)
+        s_update = update_time(algo, cfg, env, args.updates, args.batch_size)
+        result["methods"][method] = {"by_num_envs": per_e, "s_per_update": s_update}
+        for e, r in per_e.items():
+            line = (f"{method:>6} {e:>5} {r['bare']:>10,.0f} {r['greedy']:>11,.0f} {r['eps_greedy']:>10,.0f}"
+                    f" {r['eps_greedy'] / r['bare']:>8.2f} {r['collector']:>10,.0f}")
+            if args.reference:
+                line += f" {r['greedy_ref']:>11,.0f} {r['eps_ref']:>10,.0f}"
+            print(line + f" {1e3 * s_update:>9.2f}", flush=True)
+    result["loadavg_end"] = os.getloadavg()[0]
+    methods = result["methods"]
+    print(f"load average (1 min) at start {result['loadavg_start']:.1f}, at end {result['loadavg_end']:.1f}")
+    bars = {}
+    for method, m in methods.items():
+        for e, r in m["by_num_envs"].items():
+            bars[f"{method} E={e}: eps-greedy >= 0.5 x bare env"] = r["eps_greedy"] / r["bare"] >= 0.5
+    if "zdrl" in methods and "vdn" in methods:
+        for e in methods["zdrl"]["by_num_envs"]:
+            z, v = methods["zdrl"]["by_num_envs"][e]["greedy"], methods["vdn"]["by_num_envs"][e]["greedy"]
+            bars[f"E={e}: ZD-RL greedy >= VDN greedy ({z / v:.2f}x)"] = z >= v
+        ratio = methods["zdrl"]["s_per_update"] / methods["vdn"]["s_per_update"]
+        result["zdrl_over_vdn_update"] = ratio
+        bars[f"ZD-RL update <= 1.0 x VDN's ({ratio:.2f}x)"] = ratio <= 1.0
+    for bar, ok in bars.items():
+        print(f"  [{'ok' if ok else 'MISSED'}] {bar}")
+    result["bars"] = bars
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":
