@@ -249,7 +249,7 @@ class QuantileAgentNet(nn.Module):
         if action_mask is not None:
             mask = self._to_agent_major(action_mask, 1)
             means = torch.where(mask, means, torch.finfo(means.dtype).min)
-        action = means.argmax(-1)  # (A, B')
+        action = means.max(-1).indices  # (A, B'): argmax (first maximum), faster on CPU
         weight, bias = self._head(params)
         quantiles = _GatheredHead.apply(hidden, weight, bias, action)
         return (

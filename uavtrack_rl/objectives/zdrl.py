@@ -380,7 +380,7 @@ class ZDRLLoss(LossModule):
         """``argmax`` over allowed actions: ``(*B, A, U)`` -> ``(*B, A)``."""
         if action_mask is not None:
             action_value = torch.where(action_mask, action_value, torch.finfo(action_value.dtype).min)
-        return action_value.argmax(-1)
+        return action_value.max(-1).indices  # = argmax (first maximum), faster on CPU
 
     def _agent_quantiles_fast(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Chosen quantiles ``Z_m(o, a)`` and target ``Z_m^-(o', a')``, both ``(*B, A, N)``.
