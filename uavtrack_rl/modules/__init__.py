@@ -1,7 +1,9 @@
 """Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2),
 masked epsilon-greedy exploration."""
 
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
+from uavtrack_rl.modules.greedy import FastQValueModule
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -14,12 +16,14 @@ from uavtrack_rl.modules.qtran import JointActionValueNet, QTranNetworks, make_q
 from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_module
 
 __all__ = [
+    "FastQValueModule",
     "JointActionValueNet",
     "MEAN_MIXERS",
     "MaskedEGreedyModule",
     "MaskedQuantileMean",
     "QTranNetworks",
     "QuantileAgentNet",
+    "StackedMultiAgentMLP",
     "ZDMixer",
     "ZDRLActor",
     "make_agents_action_spec",
