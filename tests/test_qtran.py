@@ -387,3 +387,21 @@ def test_qtran_yaml_defaults():
     cfg = to_structured(compose_config(["algo=qtran"]))
     validate_train_config(cfg)
     assert (cfg.algo.name, cfg.algo.lambda_opt, cfg.algo.lambda_nopt) == ("qtran", 1.0, 0.1)
+
+
+def test_qtran_variant_trains_under_smoke(tmp_path):
+    """The double-Q target and the soft target update (``SoftUpdate`` finds QTRAN's two target
+    copies unchanged) through the off-policy trainer; every loss term is logged."""
+    import math
+
+    from uavtrack_rl.training import Trainer
+
+    cfg = compose_config(["algo=qtran", "algo.double_q=true", "algo.soft_update_tau=0.05", "preset=smoke"])
+    trainer = Trainer(cfg, tmp_path)
+    logged: list[dict[str, float]] = []
+    update = trainer._update
+    trainer._update = lambda buffer: logged.append(update(buffer)) or logged[-1]
+    results = trainer.train()
+    assert results["iterations"] == 4 and math.isfinite(results["eval"]["error_m"])
+    assert len(logged) == 4 and {"loss", "loss_td", "loss_opt", "loss_nopt"} <= set(logged[-1])
+    assert all(math.isfinite(v) for row in logged for v in row.values())
