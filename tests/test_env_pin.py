@@ -98,6 +98,27 @@ def test_env_outputs_are_bit_identical_to_the_pinned_rollout(config):
     assert not changed, f"env outputs changed (key: pinned sum, new sum): {changed}"
 
 
+def test_env_outputs_do_not_depend_on_step_threads():
+    """``env.step_threads`` only sets how many intra-op threads the step uses: the default (1) and
+    torch's own count (0, here 2) give the same rollout, and the caller's count is restored."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        one = rollout_digests(["env=s_curve", "env.step_threads=1"])
+        assert torch.get_num_threads() == 2
+        inherited = rollout_digests(["env=s_curve", "env.step_threads=0"])
+    finally:
+        torch.set_num_threads(previous)
+    assert one == inherited
+
+
+def test_step_threads_must_be_non_negative():
+    from uavtrack_rl.config import ConfigError
+
+    with pytest.raises(ConfigError, match="env.step_threads=-1"):
+        make_env(compose_config(["env.step_threads=-1"]), num_envs=2)
+
+
 if __name__ == "__main__":
     PIN_FILE.parent.mkdir(exist_ok=True)
     PIN_FILE.write_text(json.dumps(

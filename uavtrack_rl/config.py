@@ -178,6 +178,10 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+    # [D] torch intra-op threads inside reset/step (0 = whatever torch is set to). The env's
+    # (E, A) tensors are too small to gain from threads, and on a busy 2-core machine each
+    # OpenMP region of its unary ops (sqrt, exp, cos, ...) stalls for milliseconds (issue 10).
+    step_threads: int = 1
 
 
 @dataclass
@@ -335,6 +339,8 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
     _check(env.localization.refine_steps >= 0, f"{p}.localization.refine_steps",
            env.localization.refine_steps, "must be >= 0")
+    _check(env.step_threads >= 0, f"{p}.step_threads", env.step_threads,
+           "must be >= 0 (0 = torch's current intra-op thread count)")
     ch = channel
     _check(ch.los_x > 0 and ch.los_y > 0, "channel.los_x/los_y", (ch.los_x, ch.los_y), "must both be > 0")
     _check(ch.shadow_var_los_db2 >= 0 and ch.shadow_var_nlos_db2 >= 0, "channel.shadow_var_*_db2",

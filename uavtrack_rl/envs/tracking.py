@@ -9,6 +9,7 @@ over scenarios or agents.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Any, NamedTuple
 
@@ -39,6 +40,23 @@ def _distance(a: Tensor, b: Tensor) -> Tensor:
     """Euclidean distance over the last axis (``sqrt`` of a sum of squares: cheaper than ``norm`` here)."""
     sq = (a - b).square()
     return (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
+
+
+@contextlib.contextmanager
+def _intra_op_threads(n: int):
+    """Run the block with ``n`` torch intra-op threads (``0``: unchanged), then restore the count.
+
+    Results do not depend on it: the env's ops are elementwise or reduce within a row.
+    """
+    previous = torch.get_num_threads()
+    if n <= 0 or n == previous:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def _put(buffer: Tensor, idx: Tensor, value: Any) -> Tensor:
@@ -308,6 +326,10 @@ class UAVTrackingEnv(EnvBase):
 
     # ------------------------------------------------------------ reset/step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        with _intra_op_threads(self.cfg.step_threads):
+            return self._reset_scenarios(tensordict)
+
+    def _reset_scenarios(self, tensordict: TensorDictBase | None) -> TensorDictBase:
         e = self.num_envs
         idx = torch.arange(e, device=self.device)
         if self._last is not None and tensordict is not None and "_reset" in tensordict.keys():
@@ -343,6 +365,10 @@ class UAVTrackingEnv(EnvBase):
         return self._target_path.reshape(-1, 3).index_select(0, self._path_row + self._t)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with _intra_op_threads(self.cfg.step_threads):
+            return self._step_scenarios(tensordict)
+
+    def _step_scenarios(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg, kin = self.cfg, self.cfg.kinematics
         action = tensordict.get(("agents", "action")).long()
         move = (action % self.n_moves).view(-1)  # power is the slowest digit (SPEC 10)
