@@ -219,6 +219,10 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+    # [D] torch intra-op threads inside reset/step (0 = whatever torch is set to). The env's
+    # (E, A) tensors are too small to gain from threads, and on a busy 2-core machine each
+    # OpenMP region of its unary ops (sqrt, exp, cos, ...) stalls for milliseconds (issue 10).
+    step_threads: int = 1
 
 
 @dataclass
@@ -442,6 +446,8 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     for key in ("ml_step_tol_m", "motion_scale_m", "accel_psd_m2ps3", "initial_speed_std_mps",
                 "max_position_std_m"):
         _check(getattr(loc, key) > 0, f"{p}.localization.{key}", getattr(loc, key), "must be > 0")
+    _check(env.step_threads >= 0, f"{p}.step_threads", env.step_threads,
+           "must be >= 0 (0 = torch's current intra-op thread count)")
     ch = channel
     _check(ch.los_x > 0 and ch.los_y > 0, "channel.los_x/los_y", (ch.los_x, ch.los_y), "must both be > 0")
     _check(ch.shadow_var_los_db2 >= 0 and ch.shadow_var_nlos_db2 >= 0, "channel.shadow_var_*_db2",
