@@ -78,52 +78,24 @@ def collector_rate(env, policy, batches: int) -> float:
     return frames_per_batch * batches / elapsed
 
 
-def update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
-    """Median seconds of one gradient update, on replay data collected by the method's policy."""
-    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)  # as the trainer
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(),
-                                    batch_size=batch_size)
-    frames = max(2 * batch_size, env.num_envs * 10)
-    collector = Collector(env, algo.exploration_policy, frames_per_batch=frames, total_frames=frames,
-                          auto_register_policy_transforms=False)
-    for data in collector:
-        buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
-    collector.shutdown()
-    times = []
-    for i in range(updates + 5):
-        t0 = time.perf_counter()
-        batch = buffer.sample()
-        if algo.prepare_batch is not None:
-            batch = algo.prepare_batch(batch)
-        loss = algo.loss(batch)["loss"]
-        optim.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), cfg.algo.grad_clip_norm)
-        optim.step()
-        if i >= 5:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
-def ppo_update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
-    """Median seconds of one MAPPO / IPPO gradient step (a ``batch_size`` minibatch of ``ClipPPOLoss``)
-    on a batch the actor collected, after the on-policy loop's reward transform and GAE."""
-    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)  # as the trainer
+def _one_batch(algo, env, batch_size: int):
+    """One collector batch ``(E, T)`` of the method's exploration policy, at least 2 minibatches."""
     frames = max(2 * batch_size, env.num_envs * 10)
     collector = Collector(env, algo.exploration_policy, frames_per_batch=frames, total_frames=frames,
                           auto_register_policy_transforms=False)
     data = next(iter(collector))
     collector.shutdown()
-    data = learning_rewards(algo.prepare_batch(data), cfg.algo)
-    with torch.no_grad():
-        algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
-                                  target_params=algo.loss.target_critic_network_params)
-    flat = data.reshape(-1)
+    return data
+
+
+def _median_step_time(algo, cfg, updates: int, next_batch: Callable) -> float:
+    """Median seconds of ``next_batch()`` + loss + backward + clip + fused Adam (as the trainer)."""
+    optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)
     times = []
-    for i in range(updates + 5):
+    for i in range(updates + 5):  # five warm-up steps
         t0 = time.perf_counter()
-        out = algo.loss(flat[torch.randint(flat.shape[0], (batch_size,))])
-        loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+        out = algo.loss(next_batch())
+        loss = out["loss"] if "loss" in out.keys() else sum(v for k, v in out.items() if k.startswith("loss_"))
         optim.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), cfg.algo.grad_clip_norm)
@@ -131,6 +103,30 @@ def ppo_update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
         if i >= 5:
             times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
+    """Median seconds of one gradient update, on replay data collected by the method's policy."""
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(),
+                                    batch_size=batch_size)
+    buffer.extend(_one_batch(algo, env, batch_size).reshape(-1).select(*BUFFER_KEYS))
+
+    def sample():
+        batch = buffer.sample()
+        return batch if algo.prepare_batch is None else algo.prepare_batch(batch)
+
+    return _median_step_time(algo, cfg, updates, sample)
+
+
+def ppo_update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
+    """Median seconds of one MAPPO / IPPO gradient step (a ``batch_size`` minibatch of ``ClipPPOLoss``)
+    on a batch the actor collected, after the on-policy loop's reward transform and GAE."""
+    data = learning_rewards(algo.prepare_batch(_one_batch(algo, env, batch_size)), cfg.algo)
+    with torch.no_grad():
+        algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
+                                  target_params=algo.loss.target_critic_network_params)
+    flat = data.reshape(-1)
+    return _median_step_time(algo, cfg, updates, lambda: flat[torch.randint(flat.shape[0], (batch_size,))])
 
 
 def reference_policies(algo, method: str, eps: float) -> dict[str, Callable]:
