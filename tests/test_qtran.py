@@ -399,8 +399,8 @@ def test_qtran_variant_trains_under_smoke(tmp_path):
     cfg = compose_config(["algo=qtran", "algo.double_q=true", "algo.soft_update_tau=0.05", "preset=smoke"])
     trainer = Trainer(cfg, tmp_path)
     logged: list[dict[str, float]] = []
-    update = trainer._update
-    trainer._update = lambda buffer: logged.append(update(buffer)) or logged[-1]
+    step = trainer.loop._gradient_step  # one gradient step of the off-policy loop, returns its logs
+    trainer.loop._gradient_step = lambda out: logged.append(step(out)) or logged[-1]
     results = trainer.train()
     assert results["iterations"] == 4 and math.isfinite(results["eval"]["error_m"])
     assert len(logged) == 4 and {"loss", "loss_td", "loss_opt", "loss_nopt"} <= set(logged[-1])
