@@ -16,7 +16,7 @@ from torchrl.objectives import HardUpdate
 
 from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
 from uavtrack_rl.envs import compose_config
-from uavtrack_rl.modules import JointActionValueNet, make_agents_action_spec, make_qtran_networks
+from uavtrack_rl.modules import JointActionValueNet, make_agents_action_spec, make_q_policies, make_qtran_networks
 from uavtrack_rl.objectives import QTranLoss
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
@@ -323,8 +323,9 @@ def test_loss_keys_any_batch_shape_and_no_side_effects():
     assert ("next", "agents", "action_mask") in loss.in_keys and ("next", "state") in loss.in_keys
     assert ("next", "agents", "action") not in loss.in_keys
     torch.testing.assert_close(loss(td.reshape(4, 8))["loss"], out["loss"])  # (T, E) batches
-    # the greedy policy (utilities + QValueModule, same parameters) as the utility network: same loss
-    policy_loss = QTranLoss(nets.policy, nets.joint_value_network, nets.state_value_network, gamma=0.9)
+    # utilities + QValueModule (same parameters) as the utility network: same loss
+    value_policy, _ = make_q_policies(nets.utility_network, make_agents_action_spec(A, U))
+    policy_loss = QTranLoss(value_policy, nets.joint_value_network, nets.state_value_network, gamma=0.9)
     policy_loss.load_state_dict(loss.state_dict())
     torch.testing.assert_close(policy_loss(td)["loss"], out["loss"])
 

@@ -67,13 +67,18 @@ def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAge
 
 
 def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
-    """Masked per-agent Q network, its greedy policy and its epsilon-greedy policy (and the EGreedyModule)."""
-    net = TensorDictModule(_agent_mlp(env, cfg, env.n_actions), in_keys=[OBS], out_keys=[ACTION_VALUE])
+    """Masked per-agent Q network (+ QValueModule: what TorchRL's losses read), the greedy policy and the
+    epsilon-greedy policy that act with it (:class:`~uavtrack_rl.modules.MaskedGreedyHead`: only the
+    allowed actions' values), and the EGreedyModule."""
+    mlp = _agent_mlp(env, cfg, env.n_actions)
+    net = TensorDictModule(mlp, in_keys=[OBS], out_keys=[ACTION_VALUE])
+    schedule = dict(action_mask_key=MASK, group=GROUP, device=env.device)
+    value_policy, _ = make_q_policies(net, env.full_action_spec, **schedule)
     policy, explore_policy = make_q_policies(
         net, env.full_action_spec, eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
-        annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)), group=GROUP, action_mask_key=MASK,
-        device=env.device)
-    return policy, explore_policy, explore_policy[-1]
+        annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)), greedy_net=mlp, observation_key=OBS,
+        **schedule)
+    return value_policy, policy, explore_policy, explore_policy[-1]
 
 
 def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:
@@ -93,7 +98,7 @@ def _require_no_double_q(cfg: AlgoConfig) -> None:
 def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     """VDN (``VDNMixer``) or QMIX (``QMixer`` on the concatenated observations) with ``QMixerLoss``."""
     _require_no_double_q(cfg)
-    policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
+    value_policy, policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
     if cfg.name == "vdn":
         mixer = TensorDictModule(VDNMixer(n_agents=env.n_agents, device=env.device),
                                  in_keys=[CHOSEN_VALUE], out_keys=["chosen_action_value"])
@@ -102,7 +107,7 @@ def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) 
             QMixer(state_shape=(env.n_agents * env.obs_dim,), mixing_embed_dim=cfg.mixing_embed_dim,
                    n_agents=env.n_agents, device=env.device),
             in_keys=[CHOSEN_VALUE, "state"], out_keys=["chosen_action_value"])
-    loss = QMixerLoss(policy, mixer, loss_function=cfg.td_loss, delay_value=True,
+    loss = QMixerLoss(value_policy, mixer, loss_function=cfg.td_loss, delay_value=True,
                       action_space=env.full_action_spec[ACTION])
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
@@ -121,8 +126,8 @@ def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
 
 def build_idqn(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     """Independent DQN: TorchRL ``DQNLoss`` on the per-agent keys, no mixer."""
-    policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
-    loss = DQNLoss(policy, loss_function=cfg.td_loss, delay_value=True, double_dqn=cfg.double_q,
+    value_policy, policy, explore_policy, explore = _q_actor(env, cfg, total_frames)
+    loss = DQNLoss(value_policy, loss_function=cfg.td_loss, delay_value=True, double_dqn=cfg.double_q,
                    action_space=env.full_action_spec[ACTION])
     loss.set_keys(action_value=ACTION_VALUE, value=CHOSEN_VALUE, action=ACTION, reward=(GROUP, "reward"),
                   done=(GROUP, "done"), terminated=(GROUP, "terminated"))

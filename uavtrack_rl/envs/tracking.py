@@ -429,7 +429,7 @@ class UAVTrackingEnv(EnvBase):
         action = tensordict.get(("agents", "action")).long()
         if cfg.reward.mode == "distance_improvement":  # the diagnostic reward needs the slot's start
             start_distance = _distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
-        move = (action % self.n_moves).view(-1)  # power is the slowest digit (SPEC 10)
+        move = (action % self.n_moves).reshape(-1)  # power is the slowest digit (SPEC 10)
         yaw, pitch, speed, flight_j = (table.index_select(0, move).view(action.shape) for table in (
             self._yaw_by_move, self._pitch_by_move, self._speed_by_move, self._flight_j_by_move))
         power_w = self._power_levels[(action[:, 0] // self.n_moves).clamp_max(len(self._power_levels) - 1)]

@@ -3,7 +3,7 @@ masked epsilon-greedy exploration."""
 
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
-from uavtrack_rl.modules.greedy import FastQValueModule
+from uavtrack_rl.modules.greedy import FastQValueModule, MaskedGreedyHead
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -20,6 +20,7 @@ __all__ = [
     "JointActionValueNet",
     "MEAN_MIXERS",
     "MaskedEGreedyModule",
+    "MaskedGreedyHead",
     "MaskedQuantileMean",
     "QTranNetworks",
     "QuantileAgentNet",

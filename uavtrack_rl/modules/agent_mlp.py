@@ -90,9 +90,16 @@ class StackedMultiAgentMLP(MultiAgentMLP):
             if kind == "linear":
                 layer = params[item]
                 x = torch.baddbmm(layer["bias"].unsqueeze(1), x, layer["weight"].transpose(1, 2))
+            elif isinstance(item, nn.ReLU):  # in place on the fresh baddbmm output: the same values, no copy
+                x = x.relu_()
             else:
                 x = item(x)
         return x, batch_shape
+
+    def linear_head(self, params: TensorDictBase | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last layer's weight ``(A, n_agent_outputs, H)`` and bias ``(A, n_agent_outputs)``."""
+        head = (self.params if params is None else params)[self.head_key]
+        return head["weight"], head["bias"]
 
     def to_batch_major(self, x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """``(A, B', *F)`` -> ``(*B, A, *F)``."""

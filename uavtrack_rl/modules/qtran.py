@@ -5,7 +5,8 @@ whose sum, corrected by a state value ``V_jt(s)``, must equal ``Q_jt`` at the gr
 and bound it from above elsewhere (see :class:`~uavtrack_rl.objectives.QTranLoss`). Three networks:
 
 - the per-agent utilities: TorchRL's :class:`~torchrl.modules.MultiAgentMLP` with
-  ``share_params=False`` (one set of weights per UAV, as for every value-based method here), written
+  ``share_params=False`` (one set of weights per UAV, as for every value-based method here; run as
+  :class:`~uavtrack_rl.modules.StackedMultiAgentMLP`, the same parameters and outputs), written
   to ``(group, "action_value")`` ``(*B, A, U)``; the greedy / epsilon-greedy policies act on them;
 - :class:`JointActionValueNet`: ``Q_jt(s, u)`` on ``[state, one-hot(u_1), ..., one-hot(u_A)]``
   (the "COMA critic" input form, which needs no recurrent hidden state);
@@ -25,8 +26,9 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torch.nn import functional as F
 from torchrl.data import Composite
-from torchrl.modules import MLP, MultiAgentMLP
+from torchrl.modules import MLP
 
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.quantile import make_q_policies
 
 __all__ = ["JointActionValueNet", "QTranNetworks", "make_qtran_networks"]
@@ -102,9 +104,11 @@ class QTranNetworks(NamedTuple):
         joint_value_network: writes ``"joint_action_value"`` ``Q_jt(s, u)`` ``(*B, 1)`` from
             ``"state"`` and ``(group, "action")``.
         state_value_network: writes ``"state_value"`` ``V_jt(s)`` ``(*B, 1)`` from ``"state"``.
-        policy: ``utility_network`` + :class:`~torchrl.modules.QValueModule`: greedy over the
-            allowed actions of each agent's own utility.
-        exploration_policy: ``policy`` + :class:`~torchrl.modules.EGreedyModule` (its last module).
+        policy: greedy over the allowed actions of each agent's own utility
+            (:class:`~uavtrack_rl.modules.MaskedGreedyHead` on the utilities: writes
+            ``(group, "action")`` and ``(group, "chosen_action_value")``).
+        exploration_policy: ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule` (its
+            last module).
     """
 
     utility_network: TensorDictModule
@@ -163,11 +167,10 @@ def make_qtran_networks(
         torch.Size([4, 1])
     """
     observation_key, action_key = (group, "observation"), (group, "action")
-    utility_network = TensorDictModule(
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=n_actions, n_agents=n_agents, centralized=False,
-                      share_params=False, depth=depth, num_cells=num_cells, activation_class=activation_class,
-                      device=device),
-        in_keys=[observation_key], out_keys=[(group, "action_value")])
+    utilities = StackedMultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=n_actions, n_agents=n_agents,
+                                     centralized=False, share_params=False, depth=depth, num_cells=num_cells,
+                                     activation_class=activation_class, device=device)
+    utility_network = TensorDictModule(utilities, in_keys=[observation_key], out_keys=[(group, "action_value")])
     joint_value_network = TensorDictModule(
         JointActionValueNet(state_dim, n_agents, n_actions, depth=depth, num_cells=joint_num_cells,
                             activation_class=activation_class, device=device),
@@ -179,5 +182,5 @@ def make_qtran_networks(
     policy, exploration_policy = make_q_policies(
         utility_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
         annealing_num_steps=annealing_num_steps, group=group, action_mask_key=(group, "action_mask"),
-        device=device)
+        greedy_net=utilities if utilities.stacked else None, observation_key=observation_key, device=device)
     return QTranNetworks(utility_network, joint_value_network, state_value_network, policy, exploration_policy)

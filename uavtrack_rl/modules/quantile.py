@@ -22,7 +22,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule
-from uavtrack_rl.modules.greedy import FastQValueModule
+from uavtrack_rl.modules.greedy import FastQValueModule, MaskedGreedyHead
 
 __all__ = [
     "QuantileAgentNet",
@@ -169,6 +169,17 @@ class QuantileAgentNet(nn.Module):
         bias = layer["bias"].unflatten(1, (self.n_actions, self.n_quantiles))
         return weight, bias
 
+    def hidden(
+        self, observation: torch.Tensor, params: TensorDictBase | None = None
+    ) -> tuple[torch.Tensor, torch.Size]:
+        """Last hidden layer, agent-major ``(A, B', H)``, and the batch shape ``*B``."""
+        return self._hidden(observation, self.mlp.params if params is None else params)
+
+    def linear_head(self, params: TensorDictBase | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The quantile-averaged head of ``M(o_m, a)``: weight ``(A, U, H)``, bias ``(A, U)``."""
+        weight, bias = self._head(self.mlp.params if params is None else params)
+        return weight.mean(-2), bias.mean(-1)
+
     def _to_batch_major(self, x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """``(A, B', *F)`` -> ``(*B, A, *F)``."""
         return self.mlp.to_batch_major(x, batch_shape)
@@ -224,8 +235,8 @@ class QuantileAgentNet(nn.Module):
 
     def _means(self, hidden: torch.Tensor, params: TensorDictBase) -> torch.Tensor:
         """``(A, B', H)`` -> ``M`` ``(A, B', U)``."""
-        weight, bias = self._head(params)
-        return torch.baddbmm(bias.mean(-1).unsqueeze(1), hidden, weight.mean(-2).transpose(1, 2))
+        weight, bias = self.linear_head(params)
+        return torch.baddbmm(bias.unsqueeze(1), hidden, weight.transpose(1, 2))
 
     def greedy_quantiles(
         self,
@@ -285,13 +296,13 @@ class ZDRLActor(NamedTuple):
         value_network: writes ``(group, "action_quantiles")`` ``(*B, A, U, N)`` and the masked
             mean ``(group, "action_value")`` ``(*B, A, U)``; give it to
             :class:`~uavtrack_rl.objectives.ZDRLLoss`, or call it for the quantiles (analysis).
-        policy: greedy over allowed actions by ``M(o_m, a)`` + TorchRL's
-            :class:`~torchrl.modules.QValueModule`; writes ``(group, "action")`` ``(*B, A)``, the
-            masked means ``(group, "action_value")`` and ``(group, "chosen_action_value")``. By
-            default the means come from :meth:`QuantileAgentNet.action_means` (the
-            quantile-averaged head, ``U`` outputs, as the loss's target argmax); with
-            ``action_quantiles=True`` from ``value_network`` (the full ``U x N`` head), which
-            also writes ``(group, "action_quantiles")``.
+        policy: greedy over allowed actions by ``M(o_m, a)``; writes ``(group, "action")``
+            ``(*B, A)`` and ``(group, "chosen_action_value")`` ``(*B, A, 1)``. By default
+            :class:`~uavtrack_rl.modules.MaskedGreedyHead` on the quantile-averaged head
+            (:meth:`QuantileAgentNet.linear_head`, only the allowed of its ``U`` outputs, as the
+            loss's target argmax); with ``action_quantiles=True`` ``value_network`` (the full
+            ``U x N`` head) + TorchRL's :class:`~torchrl.modules.QValueModule`, which also writes
+            ``(group, "action_quantiles")`` and the masked means ``(group, "action_value")``.
         exploration_policy: ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule` (its
             last module; call ``exploration_policy[-1].step(frames)`` to anneal epsilon). Random
             actions are drawn uniformly among the allowed ones, one coin per agent.
@@ -345,6 +356,8 @@ def make_q_policies(
     annealing_num_steps: int = 1000,
     group: str = "agents",
     action_mask_key: NestedKey | None = None,
+    greedy_net: nn.Module | None = None,
+    observation_key: NestedKey | None = None,
     device: torch.device | str | None = None,
 ) -> tuple[TensorDictSequential, TensorDictSequential]:
     """Greedy and epsilon-greedy policies over a value network writing ``(group, "action_value")``.
@@ -355,21 +368,35 @@ def make_q_policies(
     the exploration policy appends :class:`~uavtrack_rl.modules.MaskedEGreedyModule`
     (EGreedyModule's API and schedule; random draws uniform among the allowed actions, one coin
     per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
-    Shared by ZD-RL and the library baselines (VDN, QMIX, IDQN).
+    Shared by ZD-RL and the library baselines (VDN, QMIX, IDQN, QTRAN).
+
+    ``greedy_net`` (a network with ``hidden`` and ``linear_head``, e.g. the
+    :class:`~uavtrack_rl.modules.StackedMultiAgentMLP` inside ``value_network``): both policies act
+    with :class:`~uavtrack_rl.modules.MaskedGreedyHead` on it instead (the same greedy action and
+    value, only the allowed outputs computed; no ``(group, "action_value")`` written), reading
+    ``observation_key`` (default ``(group, "observation")``). A loss that needs the values of every
+    action keeps ``value_network`` (or ``make_q_policies(value_network, ...)[0]``).
     """
     if action_mask_key is None:
         action_mask_key = (group, "action_mask")
     action_value_key, action_key = (group, "action_value"), (group, "action")
-    policy = TensorDictSequential(
-        value_network,
-        FastQValueModule(
-            action_value_key=action_value_key,
-            action_mask_key=action_mask_key,
-            out_keys=[action_key, action_value_key, (group, "chosen_action_value")],
-            spec=action_spec_composite,
-            action_space="categorical",
-        ),
-    )
+    chosen_key = (group, "chosen_action_value")
+    if greedy_net is None:
+        policy = TensorDictSequential(
+            value_network,
+            FastQValueModule(
+                action_value_key=action_value_key,
+                action_mask_key=action_mask_key,
+                out_keys=[action_key, action_value_key, chosen_key],
+                spec=action_spec_composite,
+                action_space="categorical",
+            ),
+        )
+    else:
+        observation_key = (group, "observation") if observation_key is None else observation_key
+        policy = TensorDictSequential(TensorDictModule(
+            MaskedGreedyHead(greedy_net), in_keys=[observation_key, action_mask_key],
+            out_keys=[action_key, chosen_key]))
     exploration_policy = TensorDictSequential(
         policy,
         MaskedEGreedyModule(
@@ -476,13 +503,8 @@ def make_zdrl_actor(
             out_keys=[action_value_key],
         ),
     )
-    acting_network = value_network
-    if not action_quantiles:  # M(o_m, a) from the quantile-averaged head; QValueModule masks it
-        acting_network = TensorDictModule(
-            net, in_keys=[observation_key], out_keys=[action_value_key], method="action_means"
-        )
     policy, exploration_policy = make_q_policies(
-        acting_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
+        value_network, action_spec_composite, eps_init=eps_init, eps_end=eps_end,
         annealing_num_steps=annealing_num_steps, group=group, action_mask_key=action_mask_key,
-        device=device)
+        greedy_net=None if action_quantiles else net, observation_key=observation_key, device=device)
     return ZDRLActor(value_network, policy, exploration_policy)
