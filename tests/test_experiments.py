@@ -175,6 +175,13 @@ def _check_point(name: str, multirun: Path, out: Path) -> None:
         expected = sum(r["time_per_iteration_s"] for r in zd) / len(zd)
         assert math.isclose(float(row["time_per_iteration_s"]), expected, rel_tol=1e-12)
         assert "| ZD-RL |" in (out / f"{name}.md").read_text()
+        # Fig. 12's "fewer iterations to converge": 100 (theirs - ours) / theirs of the mean counts
+        other = next(r for r in _rows(out / f"{name}.csv") if r["method"] != "zdrl")
+        gain = next(r for r in _rows(out / f"{name}_gains.csv") if r["over"] == other["method"])
+        ours, theirs = float(row["iterations_to_converge"]), float(other["iterations_to_converge"])
+        assert gain["metric"] == "fewer iterations to converge"
+        if theirs:
+            assert math.isclose(float(gain["gain_pct"]), 100 * (theirs - ours) / theirs, rel_tol=1e-9)
 
 
 @pytest.mark.experiments

@@ -478,6 +478,13 @@ def table4_complexity(runs: Sequence[Run], out: Path) -> list[Path]:
                      "paper_time_per_iteration_s": paper[0], "paper_iterations": paper[1],
                      "paper_total_time_s": paper[2]})
     paths = [_write_csv(out / f"{name}.csv", TABLE4_FIELDS, rows)]
+    ours = next((r for r in rows if r["method"] == OURS), None)
+    if ours is not None:  # Fig. 12's "fewer iterations to converge", from the per-seed counts
+        gains = [{"over": r["method"], "metric": "fewer iterations to converge",
+                  **percent_gain(ours["iterations_values"], r["iterations_values"], lower_is_better=True, **stats)}
+                 for r in rows if r["method"] != OURS]
+        paths.append(_write_csv(out / f"{name}_gains.csv", ("over", "metric", "gain_pct", "ci_low", "ci_high"),
+                                gains))
     md = [f"Table IV ({runs[0].experiment.get('preset')} budget, {len(runs)} runs; converged: the first evaluation "
           f"after which the {x['converge_window_evals']}-evaluation moving average of the evaluation sum of rewards "
           f"stays within {100 * x['converge_tolerance']:g} % of its final value; mean [95 % bootstrap interval] "
