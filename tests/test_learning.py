@@ -22,3 +22,27 @@ def test_learning_beats_random_by_20_percent(method, tmp_path):
     print(f"{method}: learned {learned:.1f} m (median {results['eval']['error_median_m']:.1f} m), "
           f"random {random_err:.1f} m, pursuit {pursuit_err:.1f} m, {results['iterations']} iterations")
     assert learned <= 0.8 * random_err
+
+
+@pytest.mark.slow
+def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward(tmp_path):
+    """Sanity (issue 8): with a reward whose optimum is known, the default learner (ZD-RL, its
+    defaults: gamma 0.9, N = 8, lr 5e-4) learns to close in on the target. The diagnostic reward
+    ``env.reward.mode=distance_improvement`` pays the slot's decrease of the UAVs' mean distance to the
+    true target (no penalty), so an episode's reward sum is the distance closed; the UAVs see the
+    BS's estimate (``env.obs.include_estimate``: without it no policy knows where the target is).
+    Bar: at least 80 % of pursuit's gain over random in reward sum. The budget is the CI scenario's
+    with 40x the gradient steps (6,400): with ci_learn's own 160 the same learner closes 17 %,
+    with 1,600 43 % (the plateau of issue 8 is a shortage of gradient steps)."""
+    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "env.reward.mode=distance_improvement",
+                          "env.reward.violation_penalty=0", "env.obs.include_estimate=true",
+                          "train.updates_per_batch=160"])
+    results = Trainer(cfg, tmp_path).train()
+    ref = results["reference"]
+    random_sum, pursuit_sum = ref["random"]["reward_sum"], ref["pursuit"]["reward_sum"]
+    learned = results["eval"]["reward_sum"]
+    fraction = (learned - random_sum) / (pursuit_sum - random_sum)
+    print(f"distance closed per episode: learned {learned:.1f} m, random {random_sum:.1f} m, pursuit "
+          f"{pursuit_sum:.1f} m, planner {ref['planner']['reward_sum']:.1f} m: {100 * fraction:.0f} % of pursuit's gain")
+    assert pursuit_sum > random_sum
+    assert fraction >= 0.8
