@@ -70,6 +70,35 @@ def test_teammates_observation_is_the_others_relative_positions():
         torch.testing.assert_close(obs[:, i, 6:18], rel)
 
 
+def test_body_frame_rotates_the_offsets_by_minus_the_heading():
+    """env.obs.frame=body: the estimate and teammate offsets in the UAV's heading frame (x ahead, y
+    left): the world offsets rotated by -heading about z, lengths and heights kept, a flight straight
+    at the estimate reads (d, 0, dz); the world frame is the default and unchanged."""
+    over = ["env.obs.include_estimate=true", "env.obs.include_teammates=true"]
+    world = make_env(to_structured(compose_config(over)), num_envs=8, seed=2)
+    body = make_env(to_structured(compose_config(over + ["env.obs.frame=body"])), num_envs=8, seed=2)
+    spec = world.full_action_spec["agents", "action"]
+    tw, tb = world.reset(), body.reset()
+    for _ in range(3):  # after some turns, headings differ between UAVs
+        action = spec.rand()
+        tw["agents", "action"], tb["agents", "action"] = action, action.clone()
+        tw, tb = world.step(tw)["next"], body.step(tb)["next"]
+    ow, ob = tw["agents", "observation"], tb["agents", "observation"]
+    torch.testing.assert_close(ob[..., :6], ow[..., :6])
+    cos, sin = ow[..., 3:4], ow[..., 4:5]
+    vw, vb = ow[..., 6:].unflatten(-1, (-1, 3)), ob[..., 6:].unflatten(-1, (-1, 3))
+    torch.testing.assert_close(vb[..., 0], cos * vw[..., 0] + sin * vw[..., 1])
+    torch.testing.assert_close(vb[..., 1], cos * vw[..., 1] - sin * vw[..., 0])
+    torch.testing.assert_close(vb[..., 2], vw[..., 2])
+    torch.testing.assert_close(vb.norm(dim=-1), vw.norm(dim=-1))
+    heading = torch.atan2(sin, cos)[..., 0]
+    ahead = torch.stack([heading.cos(), heading.sin()], -1)  # a unit offset straight ahead, world frame
+    assert torch.allclose(cos[..., 0] * ahead[..., 0] + sin[..., 0] * ahead[..., 1], torch.ones(()), atol=1e-5)
+    from uavtrack_rl.config import ConfigError, validate_train_config
+    with pytest.raises(ConfigError, match="env.obs.frame"):
+        validate_train_config(to_structured(compose_config(["env.obs.frame=north"])))
+
+
 def test_full_power_crlb_is_the_crlb_of_the_same_geometry_at_full_power():
     from uavtrack_rl.localization import crlb_rmse
     from uavtrack_rl.sim import range_variance

@@ -23,6 +23,7 @@ INIT_MODES = ("ball", "distance")
 YAW_MODES = ("relative", "absolute")
 LOCALIZATIONS = ("tswls", "ml", "tracking")
 SWEEP_MODES = ("retrain", "evaluate")
+OBS_FRAMES = ("world", "body")
 
 #: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
 #: observation or action space (or a meaning of its entries) it was not trained on. Key -> why.
@@ -35,6 +36,7 @@ SPACE_KEYS = {
     "env.obs.include_estimate": "it adds three entries to every observation",
     "env.obs.include_teammates": "it adds the teammates' positions to every observation",
     "env.obs.include_time": "it adds an entry to every observation",
+    "env.obs.frame": "it changes the axes of the estimate and teammate offsets the networks were trained on",
     "env.obs.position_scale": "it rescales the observations the networks were trained on",
     "env.obs.range_scale": "it rescales the observations the networks were trained on",
 }
@@ -179,6 +181,7 @@ class ObsConfig:
     include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
     include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
+    frame: str = "world"  # [D] axes of the estimate / teammate offsets: world | body (rotated by -heading about z)
     position_scale: float = 1.0e-3  # 1/m
     range_scale: float = 1.0e-3  # 1/m
 
@@ -435,6 +438,7 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
     o = env.obs
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
+    _check(o.frame in OBS_FRAMES, f"{p}.obs.frame", o.frame, f"must be one of {list(OBS_FRAMES)}")
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
     loc = env.localization
     _check(loc.name in LOCALIZATIONS, f"{p}.localization.name", loc.name,

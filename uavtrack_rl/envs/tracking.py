@@ -319,7 +319,9 @@ class UAVTrackingEnv(EnvBase):
 
         Columns: scaled position (3), ``cos``/``sin`` heading (2), scaled range sum (0 for the
         active UAV), then the optional scaled estimate offset (3), teammates' offsets (3 (A-1)) and
-        ``t / V``; each is written into one new buffer (no concatenation of temporaries).
+        ``t / V``; each is written into one new buffer (no concatenation of temporaries). With
+        ``env.obs.frame=body`` the offsets are rotated by minus the UAV's heading about z (x ahead,
+        y to the left), so "the estimate is to my left" is one coordinate's sign.
         """
         o, pos = self.cfg.obs, self._uav_pos
         out = torch.empty(self.num_envs, self.n_agents, self.obs_dim, device=self.device, dtype=self.dtype)
@@ -339,6 +341,12 @@ class UAVTrackingEnv(EnvBase):
             torch.mul(rel[:, others].view(pos.shape[0], self.n_agents, width), o.position_scale,
                       out=out[..., column:column + width])
             column += width
+        if o.frame == "body" and column > 6:  # offsets in the UAV's heading frame: x ahead, y left, z up
+            offsets = out[..., 6:column].unflatten(-1, (-1, 3))  # (E, A, K, 3), a view
+            cos, sin = out[..., 3:4], out[..., 4:5]  # (E, A, 1)
+            x, y = offsets[..., 0].clone(), offsets[..., 1].clone()
+            offsets[..., 0] = cos * x + sin * y
+            offsets[..., 1] = cos * y - sin * x
         if o.include_time:
             out[..., column] = (self._t.to(self.dtype) / self.cfg.episode_slots).unsqueeze(-1)
         return out
