@@ -94,9 +94,9 @@ def test_body_frame_rotates_the_offsets_by_minus_the_heading():
     heading = torch.atan2(sin, cos)[..., 0]
     ahead = torch.stack([heading.cos(), heading.sin()], -1)  # a unit offset straight ahead, world frame
     assert torch.allclose(cos[..., 0] * ahead[..., 0] + sin[..., 0] * ahead[..., 1], torch.ones(()), atol=1e-5)
-    from uavtrack_rl.config import ConfigError, validate_train_config
+    from uavtrack_rl.config import ConfigError
     with pytest.raises(ConfigError, match="env.obs.frame"):
-        validate_train_config(to_structured(compose_config(["env.obs.frame=north"])))
+        make_env(to_structured(compose_config(["env.obs.frame=north"])), num_envs=1)
 
 
 def test_full_power_crlb_is_the_crlb_of_the_same_geometry_at_full_power():
