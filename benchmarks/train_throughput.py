@@ -36,7 +36,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import EGreedyModule
+from torchrl.modules import EGreedyModule, QValueModule
 
 from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import to_structured
@@ -130,17 +130,23 @@ def ppo_update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
 
 
 def reference_policies(algo, method: str, eps: float) -> dict[str, Callable]:
-    """The pre-issue-10 acting paths on the same parameters: TorchRL's EGreedyModule, and for
-    ZD-RL the greedy action from the full U x N head (quantiles, then their masked mean)."""
-    greedy = algo.policy
+    """The pre-issue-10 acting paths on the same parameters: the full head (for ZD-RL the ``U x N``
+    quantiles, then their masked mean) + TorchRL's ``QValueModule``, and TorchRL's ``EGreedyModule``."""
+    net = algo.policy[0].module.net  # the network MaskedGreedyHead acts with
+    obs = ("agents", "observation")
     if method == "zdrl":
-        acting, q_value = algo.policy[0], algo.policy[1]
-        full_head = TensorDictSequential(
-            TensorDictModule(acting.module, in_keys=acting.in_keys, out_keys=[("agents", "action_quantiles")]),
+        values = TensorDictSequential(
+            TensorDictModule(net, in_keys=[obs], out_keys=[("agents", "action_quantiles")]),
             TensorDictModule(MaskedQuantileMean(), in_keys=[("agents", "action_quantiles"), MASK],
-                             out_keys=acting.out_keys))
-        greedy = TensorDictSequential(full_head, q_value)
+                             out_keys=[("agents", "action_value")]))
+    else:
+        values = TensorDictModule(net, in_keys=[obs], out_keys=[("agents", "action_value")])
     explore = algo.exploration
+    greedy = TensorDictSequential(values, QValueModule(action_value_key=("agents", "action_value"),
+                                                       action_mask_key=MASK, spec=explore.spec.clone(),
+                                                       out_keys=[ACTION, ("agents", "action_value"),
+                                                                 ("agents", "chosen_action_value")],
+                                                       action_space="categorical"))
     egreedy = EGreedyModule(explore.spec.clone(), eps, eps, action_key=ACTION, action_mask_key=MASK)
     return {"greedy_ref": greedy, "eps_ref": TensorDictSequential(greedy, egreedy)}
 

@@ -13,6 +13,9 @@ seeds (the numbers are the CSVs', rounded), and a verdict by a fixed rule:
 Table IV's absolute times and iteration counts are ``not comparable`` (another machine and a
 budget three orders of magnitude smaller); their ratios to ZD-RL are given instead.
 
+Then a second table: where the learned methods stand between random, pursuit and the planner (and
+the CRLB) at each error experiment's nominal value.
+
 Run: ``python scripts/reproduction_table.py [docs/figures]``.
 """
 
@@ -114,9 +117,33 @@ def table(folder: Path) -> list[str]:
     return out
 
 
+#: Error experiments and the swept value shown in the standing table (the nominal one).
+NOMINAL = {"fig05_speed": 10.0, "fig06_distance": 500.0, "fig07_snr": 15.0, "fig08_duration": 30.0,
+           "fig11_flight_energy": 10.0}
+STANDING = ("zdrl", "vdn", "idqn", "random", "pursuit", "planner")
+
+
+def standing(folder: Path) -> list[str]:
+    """Per error experiment at its nominal value: every learned method's mean error (and ZD-RL's mean
+    CRLB) beside the references', from the figure CSVs."""
+    out = ["| experiment (value) | ZD-RL | VDN | IDQN | random | pursuit | planner | ZD-RL's mean CRLB |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name, x in NOMINAL.items():
+        rows = {r["series"]: r for r in rows_of(folder, name) if r["kind"] in ("method", "reference")
+                and r["x"] and float(r["x"]) == x and not r["panel"]}
+        if not rows:
+            continue
+        cells = [f"{float(rows[s]['mean']):.1f}" if s in rows else "-" for s in STANDING]
+        crlb = f"{float(rows['zdrl']['crlb_m']):.1f}" if "zdrl" in rows else "-"
+        out.append(f"| {name} ({x:g}) | " + " | ".join(cells) + f" | {crlb} |")
+    return out
+
+
 def main(argv: list[str]) -> int:
     folder = Path(argv[1]) if len(argv) > 1 else Path(__file__).resolve().parents[1] / "docs" / "figures"
     print("\n".join(table(folder)))
+    print()
+    print("\n".join(standing(folder)))
     return 0
 
 
