@@ -11,7 +11,8 @@ seeds (the numbers are the CSVs', rounded), and a verdict by a fixed rule:
   on the other side.
 
 Table IV's absolute times and iteration counts are ``not comparable`` (another machine and a
-budget three orders of magnitude smaller); their ratios to ZD-RL are given instead.
+budget three orders of magnitude smaller); their ratios to ZD-RL are given beside them (and written
+to ``table4_ratios.csv``, the one file this script writes).
 
 Then a second table: where the learned methods stand between random, pursuit and the planner (and
 the CRLB) at each error experiment's nominal value.
@@ -73,6 +74,7 @@ def table(folder: Path) -> list[str]:
         out.append(gain_row(f"Fig. 12: ZD-RL's fewer iterations to converge than {LABEL[over]}", paper,
                             find_gain(conv, over, metric="fewer iterations to converge")))
     t4 = {r["method"]: r for r in rows_of(folder, "table4_complexity")}
+    ratios: list[dict[str, float]] = []  # time per iteration / ZD-RL's: written to table4_ratios.csv
     zd = t4.get("zdrl")
     for method in ("zdrl", "vdn", "qtran", "idqn", "mappo"):
         r = t4.get(method)
@@ -91,8 +93,14 @@ def table(folder: Path) -> list[str]:
         if zd is not None and method != "zdrl":
             paper_ratio = float(r["paper_time_per_iteration_s"]) / float(zd["paper_time_per_iteration_s"])
             ratio = float(r["time_per_iteration_s"]) / float(zd["time_per_iteration_s"])
+            ratios.append({"method": method, "paper_ratio_to_zdrl": paper_ratio, "ratio_to_zdrl": ratio})
             out.append(f"| Table IV: {LABEL[method]} / ZD-RL time per iteration | {paper_ratio:.2f} | {ratio:.2f} "
                        f"(ratio of the means) | {'same side of 1' if (paper_ratio - 1) * (ratio - 1) > 0 else 'other side of 1'} |")
+    if ratios:
+        with (folder / "table4_ratios.csv").open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(ratios[0]))
+            writer.writeheader()
+            writer.writerows(ratios)
     for name, item, x, papers in (
             ("fig05_speed", "Fig. 5: at 22 m/s ZD-RL's error gain over", 22.0, (("vdn", 28.9), ("idqn", 39.6))),
             ("fig06_distance", "Fig. 6: at d = 1000 m ZD-RL's error gain over", 1000.0, (("vdn", 33.6), ("idqn", 46.7))),
