@@ -24,7 +24,7 @@ from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import (StackedMultiAgentMLP, make_q_policies, make_qtran_networks, make_zd_mixer_module,
+from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_qtran_networks, make_zd_mixer_module,
                                   make_zdrl_actor)
 from uavtrack_rl.objectives import QTranLoss, ZDRLLoss
 
@@ -63,7 +63,8 @@ def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAge
     """
     return StackedMultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=n_outputs, n_agents=env.n_agents,
                                 centralized=False, share_params=False, depth=cfg.hidden_layers,
-                                num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
+                                num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device,
+                                **layer_norm_kwargs(cfg.hidden_units, cfg.layer_norm))
 
 
 def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
@@ -141,7 +142,8 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
     actor = make_zdrl_actor(env.obs_dim, env.n_agents, env.n_actions, cfg.n_quantiles, env.full_action_spec,
                             eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
                             annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
-                            depth=cfg.hidden_layers, num_cells=cfg.hidden_units, device=env.device)
+                            depth=cfg.hidden_layers, num_cells=cfg.hidden_units, layer_norm=cfg.layer_norm,
+                            device=env.device)
     mixer = make_zd_mixer_module(env.n_agents, cfg.n_quantiles, mean_mixer=cfg.mean_mixer,
                                  state_shape=(env.n_agents * env.obs_dim,),
                                  mixing_embed_dim=cfg.mixing_embed_dim, device=env.device)

@@ -1,7 +1,7 @@
 """Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2),
 masked epsilon-greedy exploration."""
 
-from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP, layer_norm_kwargs
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
 from uavtrack_rl.modules.greedy import FastQValueModule, MaskedGreedyHead
 from uavtrack_rl.modules.quantile import (
@@ -27,6 +27,7 @@ __all__ = [
     "StackedMultiAgentMLP",
     "ZDMixer",
     "ZDRLActor",
+    "layer_norm_kwargs",
     "make_agents_action_spec",
     "make_q_policies",
     "make_qtran_networks",

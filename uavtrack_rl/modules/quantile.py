@@ -20,7 +20,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, Composite
-from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP, layer_norm_kwargs
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule
 from uavtrack_rl.modules.greedy import FastQValueModule, MaskedGreedyHead
 
@@ -134,6 +134,7 @@ class QuantileAgentNet(nn.Module):
         depth: int = 2,
         num_cells: int | Sequence[int] = 64,
         activation_class: type[nn.Module] = nn.ReLU,
+        layer_norm: bool = False,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
@@ -151,6 +152,7 @@ class QuantileAgentNet(nn.Module):
             num_cells=num_cells,
             activation_class=activation_class,
             device=device,
+            **layer_norm_kwargs(num_cells, layer_norm),
         )
         if not self.mlp.stacked:
             raise TypeError("QuantileAgentNet supports Linear layers + parameter-free activations only.")
@@ -429,6 +431,7 @@ def make_zdrl_actor(
     observation_key: NestedKey | None = None,
     action_mask_key: NestedKey | None = None,
     action_quantiles: bool = False,
+    layer_norm: bool = False,
     device: torch.device | str | None = None,
 ) -> ZDRLActor:
     """Builds the ZD-RL value network, its greedy policy and its epsilon-greedy policy.
@@ -457,6 +460,7 @@ def make_zdrl_actor(
             (the sums over quantiles and hidden units run in another order; about 1e-6 of the
             means' magnitude), so the same greedy action except where two allowed actions'
             means tie to that precision.
+        layer_norm: a parameter-free LayerNorm before each hidden activation (``algo.layer_norm``).
         device: parameter device.
 
     Returns:
@@ -493,6 +497,7 @@ def make_zdrl_actor(
         depth=depth,
         num_cells=num_cells,
         activation_class=activation_class,
+        layer_norm=layer_norm,
         device=device,
     )
     value_network = TensorDictSequential(
