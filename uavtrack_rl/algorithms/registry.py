@@ -24,8 +24,8 @@ from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_qtran_networks, make_zd_mixer_module,
-                                  make_zdrl_actor)
+from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_qtran_networks,
+                                  make_zd_mixer_module, make_zdrl_actor)
 from uavtrack_rl.objectives import QTranLoss, ZDRLLoss
 
 GROUP = "agents"
