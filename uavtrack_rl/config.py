@@ -260,6 +260,7 @@ class AlgoConfig:
     hidden_layers: int = 2  # Table III: 2 x 64
     hidden_units: int = 64
     layer_norm: bool = False  # [D] extension: parameter-free LayerNorm before each hidden ReLU (ZD-RL, VDN, QMIX, IDQN)
+    dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
     n_quantiles: int = 8  # ZD-RL's N (Fig. 9 sweeps it)
     tau_grid: str = "paper"  # [D] paper (i/N) | midpoint ((2i-1)/2N)
     huber_eta: float = 1.0  # [D]

@@ -143,7 +143,7 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
                             eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
                             annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
                             depth=cfg.hidden_layers, num_cells=cfg.hidden_units, layer_norm=cfg.layer_norm,
-                            device=env.device)
+                            dueling=cfg.dueling, device=env.device)
     mixer = make_zd_mixer_module(env.n_agents, cfg.n_quantiles, mean_mixer=cfg.mean_mixer,
                                  state_shape=(env.n_agents * env.obs_dim,),
                                  mixing_embed_dim=cfg.mixing_embed_dim, device=env.device)

@@ -109,6 +109,8 @@ class QuantileAgentNet(nn.Module):
         depth: number of hidden layers (paper Table III: 2).
         num_cells: neurons per hidden layer (paper Table III: 64).
         activation_class: hidden activation (parameter-free).
+        layer_norm: a parameter-free LayerNorm before each hidden activation.
+        dueling: the head as a state value plus mean-centred advantages (see :meth:`_head`).
         device: where the parameters live.
 
     Shapes:
@@ -135,6 +137,7 @@ class QuantileAgentNet(nn.Module):
         num_cells: int | Sequence[int] = 64,
         activation_class: type[nn.Module] = nn.ReLU,
         layer_norm: bool = False,
+        dueling: bool = False,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
@@ -142,9 +145,10 @@ class QuantileAgentNet(nn.Module):
         self.n_agents = n_agents
         self.n_actions = n_actions
         self.n_quantiles = n_quantiles
+        self.dueling = dueling
         self.mlp = StackedMultiAgentMLP(
             n_agent_inputs=obs_dim,
-            n_agent_outputs=n_actions * n_quantiles,
+            n_agent_outputs=(n_actions + dueling) * n_quantiles,
             n_agents=n_agents,
             centralized=False,
             share_params=False,
@@ -165,10 +169,19 @@ class QuantileAgentNet(nn.Module):
         return self.mlp.hidden(observation, params)
 
     def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``."""
+        """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``.
+
+        With ``dueling`` the last layer has ``U + 1`` blocks of ``N`` rows, advantages then the
+        state value, and the head is ``Z(o, a) = V(o) + A(o, a) - mean_a' A(o, a')``: still linear
+        in the last hidden layer, so it is formed here from the rows (Wang et al. 2016 per quantile).
+        """
         layer = params[self._head_key]
-        weight = layer["weight"].unflatten(1, (self.n_actions, self.n_quantiles))
-        bias = layer["bias"].unflatten(1, (self.n_actions, self.n_quantiles))
+        blocks = (self.n_actions + self.dueling, self.n_quantiles)
+        weight, bias = layer["weight"].unflatten(1, blocks), layer["bias"].unflatten(1, blocks)
+        if self.dueling:
+            adv_w, adv_b = weight[:, :-1], bias[:, :-1]
+            weight = adv_w - adv_w.mean(1, keepdim=True) + weight[:, -1:]
+            bias = adv_b - adv_b.mean(1, keepdim=True) + bias[:, -1:]
         return weight, bias
 
     def hidden(
@@ -201,8 +214,8 @@ class QuantileAgentNet(nn.Module):
         """
         params = self.mlp.params if params is None else params
         hidden, batch_shape = self._hidden(observation, params)
-        layer = params[self._head_key]
-        out = torch.baddbmm(layer["bias"].unsqueeze(1), hidden, layer["weight"].transpose(1, 2))
+        weight, bias = self._head(params)
+        out = torch.baddbmm(bias.flatten(1).unsqueeze(1), hidden, weight.flatten(1, 2).transpose(1, 2))
         return self._to_batch_major(out, batch_shape).unflatten(
             -1, (self.n_actions, self.n_quantiles)
         )
@@ -432,6 +445,7 @@ def make_zdrl_actor(
     action_mask_key: NestedKey | None = None,
     action_quantiles: bool = False,
     layer_norm: bool = False,
+    dueling: bool = False,
     device: torch.device | str | None = None,
 ) -> ZDRLActor:
     """Builds the ZD-RL value network, its greedy policy and its epsilon-greedy policy.
@@ -461,6 +475,7 @@ def make_zdrl_actor(
             means' magnitude), so the same greedy action except where two allowed actions'
             means tie to that precision.
         layer_norm: a parameter-free LayerNorm before each hidden activation (``algo.layer_norm``).
+        dueling: a state-value stream beside the advantages in the quantile head (``algo.dueling``).
         device: parameter device.
 
     Returns:
@@ -498,6 +513,7 @@ def make_zdrl_actor(
         num_cells=num_cells,
         activation_class=activation_class,
         layer_norm=layer_norm,
+        dueling=dueling,
         device=device,
     )
     value_network = TensorDictSequential(
