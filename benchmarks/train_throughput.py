@@ -10,7 +10,8 @@ For every method and every scenario count E, in one process on one machine:
 - **collector**: TorchRL's ``Collector`` with the exploration policy (the trainer's path, its
   bookkeeping included), frames per second over whole batches of ``E x 10`` frames;
 - **ms/update**: one gradient update at batch 512 (buffer sampling, loss, backward, grad-norm clip,
-  fused Adam), as the trainer does it.
+  fused Adam), as the trainer does it; every method's updates are timed in rotation with the others'
+  (``--updates`` rounds), so that drift hits all alike.
 
 The three loops are timed in rotation (``--rounds``) and the median rate is reported, so that a
 shared machine's drift hits every column alike. ``--reference`` adds TorchRL's ``EGreedyModule``
@@ -88,11 +89,12 @@ def _one_batch(algo, env, batch_size: int):
     return data
 
 
-def _median_step_time(algo, cfg, updates: int, next_batch: Callable) -> float:
-    """Median seconds of ``next_batch()`` + loss + backward + clip + fused Adam (as the trainer)."""
+def _update_stepper(algo, cfg, next_batch: Callable) -> Callable[[], float]:
+    """One timed gradient update per call: ``next_batch()`` + loss + backward + clip + fused Adam (as
+    the trainer); returns its seconds."""
     optim = torch.optim.Adam(algo.loss.parameters(), lr=cfg.algo.lr, fused=True)
-    times = []
-    for i in range(updates + 5):  # five warm-up steps
+
+    def step() -> float:
         t0 = time.perf_counter()
         out = algo.loss(next_batch())
         loss = out["loss"] if "loss" in out.keys() else sum(v for k, v in out.items() if k.startswith("loss_"))
@@ -100,13 +102,26 @@ def _median_step_time(algo, cfg, updates: int, next_batch: Callable) -> float:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), cfg.algo.grad_clip_norm)
         optim.step()
-        if i >= 5:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        return time.perf_counter() - t0
+
+    return step
 
 
-def update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
-    """Median seconds of one gradient update, on replay data collected by the method's policy."""
+def interleaved_medians(steppers: dict[str, Callable[[], float]], updates: int) -> dict[str, float]:
+    """Median seconds per update of every method, the methods' updates taken in rotation (five
+    warm-up rounds first), so that the machine's drift hits every method alike."""
+    for _ in range(5):
+        for step in steppers.values():
+            step()
+    times: dict[str, list[float]] = {name: [] for name in steppers}
+    for _ in range(updates):
+        for name, step in steppers.items():
+            times[name].append(step())
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def update_stepper(algo, cfg, env, batch_size: int) -> Callable[[], float]:
+    """A timed gradient update on replay data collected by the method's policy."""
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(),
                                     batch_size=batch_size)
     buffer.extend(_one_batch(algo, env, batch_size).reshape(-1).select(*BUFFER_KEYS))
@@ -115,18 +130,18 @@ def update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
         batch = buffer.sample()
         return batch if algo.prepare_batch is None else algo.prepare_batch(batch)
 
-    return _median_step_time(algo, cfg, updates, sample)
+    return _update_stepper(algo, cfg, sample)
 
 
-def ppo_update_time(algo, cfg, env, updates: int, batch_size: int) -> float:
-    """Median seconds of one MAPPO / IPPO gradient step (a ``batch_size`` minibatch of ``ClipPPOLoss``)
-    on a batch the actor collected, after the on-policy loop's reward transform and GAE."""
+def ppo_update_stepper(algo, cfg, env, batch_size: int) -> Callable[[], float]:
+    """A timed MAPPO / IPPO gradient step (a ``batch_size`` minibatch of ``ClipPPOLoss``) on a batch
+    the actor collected, after the on-policy loop's reward transform and GAE."""
     data = learning_rewards(algo.prepare_batch(_one_batch(algo, env, batch_size)), cfg.algo)
     with torch.no_grad():
         algo.loss.value_estimator(data, params=algo.loss.critic_network_params,
                                   target_params=algo.loss.target_critic_network_params)
     flat = data.reshape(-1)
-    return _median_step_time(algo, cfg, updates, lambda: flat[torch.randint(flat.shape[0], (batch_size,))])
+    return _update_stepper(algo, cfg, lambda: flat[torch.randint(flat.shape[0], (batch_size,))])
 
 
 def reference_policies(algo, method: str, eps: float) -> dict[str, Callable]:
@@ -200,29 +215,27 @@ def main() -> None:
     if args.reference:
         head += f" {'greedy ref':>11} {'eps ref':>10}"
     print(head + f" {'ms/update':>9}   (scenario-steps/s; eps = {args.eps})")
-    for method in args.methods:
-        per_e = {}
-        for num_envs in args.sizes:
-            per_e[str(num_envs)] = bench(method, num_envs, args)
+    def stepper_of(method: str) -> Callable[[], float]:
         cfg = to_structured(compose_config([f"algo={method}", *args.overrides]))
         torch.manual_seed(0)
         env = make_env(cfg, num_envs=256, seed=0)
         algo = build_algorithm(env, cfg.algo, total_frames=10**6)
-        s_update = update_time(algo, cfg, env, args.updates, args.batch_size)
-        result["methods"][method] = {"by_num_envs": per_e, "s_per_update": s_update}
+        make = ppo_update_stepper if algo.on_policy else update_stepper
+        return make(algo, cfg, env, args.batch_size)
+
+    rates = {method: {str(e): bench(method, e, args) for e in args.sizes} for method in args.methods}
+    s_update = interleaved_medians({m: stepper_of(m) for m in [*args.methods, *args.ppo_methods]}, args.updates)
+    for method, per_e in rates.items():
+        result["methods"][method] = {"by_num_envs": per_e, "s_per_update": s_update[method]}
         for e, r in per_e.items():
             line = (f"{method:>6} {e:>5} {r['bare']:>10,.0f} {r['greedy']:>11,.0f} {r['eps_greedy']:>10,.0f}"
                     f" {r['eps_greedy'] / r['bare']:>8.2f} {r['collector']:>10,.0f}")
             if args.reference:
                 line += f" {r['greedy_ref']:>11,.0f} {r['eps_ref']:>10,.0f}"
-            print(line + f" {1e3 * s_update:>9.2f}", flush=True)
+            print(line + f" {1e3 * s_update[method]:>9.2f}", flush=True)
     for method in args.ppo_methods:  # on-policy: no epsilon-greedy collection to time, the update only
-        cfg = to_structured(compose_config([f"algo={method}", *args.overrides]))
-        torch.manual_seed(0)
-        env = make_env(cfg, num_envs=256, seed=0)
-        s_update = ppo_update_time(build_algorithm(env, cfg.algo, 10**6), cfg, env, args.updates, args.batch_size)
-        result["methods"][method] = {"by_num_envs": {}, "s_per_update": s_update}
-        print(f"{method:>6} {'':>5} {'(on-policy: update only)':>53} {1e3 * s_update:>9.2f}", flush=True)
+        result["methods"][method] = {"by_num_envs": {}, "s_per_update": s_update[method]}
+        print(f"{method:>6} {'':>5} {'(on-policy: update only)':>53} {1e3 * s_update[method]:>9.2f}", flush=True)
     result["loadavg_end"] = os.getloadavg()[0]
     methods = result["methods"]
     for method, paper in (("qtran", 0.0079 / 0.0090), ("mappo", 0.0147 / 0.0090)):  # Table IV ratios
