@@ -120,3 +120,33 @@ def test_full_power_crlb_is_the_crlb_of_the_same_geometry_at_full_power():
     torch.testing.assert_close(nxt.get("crlb_full_power_m").squeeze(-1), expected, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(nxt.get("crlb_m") / nxt.get("crlb_full_power_m"),
                                torch.full_like(nxt.get("crlb_m"), (full / 0.125) ** 0.5), rtol=1e-4, atol=1e-4)
+
+
+def test_guided_exploration_flies_the_first_scenarios_by_the_planner():
+    """algo.guide=planner: the first round(guide_fraction * E) scenarios of the collection take the
+    planner's actions, the others the method's epsilon-greedy ones; evaluation stays the learned
+    greedy policy; algo.guide=none leaves the exploration policy as it is; bad values are refused."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from uavtrack_rl.algorithms import build_algorithm
+    from uavtrack_rl.algorithms.guided import GuidedExploration
+    from uavtrack_rl.algorithms.scripted import PlannerPolicy
+    from uavtrack_rl.config import ConfigError, validate_train_config
+
+    cfg = to_structured(compose_config(["algo=zdrl", "algo.guide=planner", "algo.guide_fraction=0.25"]))
+    env = make_env(cfg, num_envs=16, seed=0)
+    algo = build_algorithm(env, cfg.algo, total_frames=1000)
+    assert isinstance(algo.exploration_policy, GuidedExploration) and algo.exploration_policy.n_guided == 4
+    assert not isinstance(algo.policy, GuidedExploration)
+    td = env.reset()
+    algo.exploration.eps.fill_(1.0)  # every unguided action random
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        action = algo.exploration_policy(td.clone())["agents", "action"]
+    planned = PlannerPolicy(env)(td.clone())["agents", "action"]
+    assert torch.equal(action[:4], planned[:4])
+    assert not torch.equal(action[4:], planned[4:])  # random actions elsewhere
+    plain = build_algorithm(env, to_structured(compose_config(["algo=zdrl"])).algo, total_frames=1000)
+    assert not isinstance(plain.exploration_policy, GuidedExploration)
+    for key, value in (("algo.guide", "teacher"), ("algo.guide_fraction", "1.5")):
+        with pytest.raises(ConfigError, match=key):
+            validate_train_config(to_structured(compose_config([f"{key}={value}"])))

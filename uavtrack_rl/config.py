@@ -24,6 +24,7 @@ YAW_MODES = ("relative", "absolute")
 LOCALIZATIONS = ("tswls", "ml", "tracking")
 SWEEP_MODES = ("retrain", "evaluate")
 OBS_FRAMES = ("world", "body")
+GUIDES = ("none", "planner", "pursuit")
 
 #: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
 #: observation or action space (or a meaning of its entries) it was not trained on. Key -> why.
@@ -261,6 +262,8 @@ class AlgoConfig:
     hidden_units: int = 64
     layer_norm: bool = False  # [D] extension: parameter-free LayerNorm before each hidden ReLU (ZD-RL, VDN, QMIX, IDQN)
     dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
+    guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
+    guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
     n_quantiles: int = 8  # ZD-RL's N (Fig. 9 sweeps it)
     tau_grid: str = "paper"  # [D] paper (i/N) | midpoint ((2i-1)/2N)
     huber_eta: float = 1.0  # [D]
@@ -469,6 +472,8 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
            (a.hidden_layers, a.hidden_units), "must both be >= 1")
     _check(a.n_quantiles >= 1, "algo.n_quantiles", a.n_quantiles, "must be >= 1")
+    _check(a.guide in GUIDES, "algo.guide", a.guide, f"must be one of {list(GUIDES)}")
+    _check(0.0 <= a.guide_fraction <= 1.0, "algo.guide_fraction", a.guide_fraction, "must lie in [0, 1]")
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
     _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
     _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")

@@ -21,6 +21,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, Soft
 from torchrl.objectives.utils import TargetNetUpdater
 
 from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
+from uavtrack_rl.algorithms.guided import GuidedExploration
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
@@ -82,6 +83,14 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
     return value_policy, policy, explore_policy, explore_policy[-1]
 
 
+def _guided(env: UAVTrackingEnv, cfg: AlgoConfig, explore_policy):
+    """``algo.guide``: the exploration policy with a share of the scenarios flown by a reference."""
+    if cfg.guide == "none":
+        return explore_policy
+    guide = PlannerPolicy(env, oracle=False, passes=cfg.passes) if cfg.guide == "planner" else PursuitPolicy(env)
+    return GuidedExploration(explore_policy, guide, env.num_envs, round(cfg.guide_fraction * env.num_envs))
+
+
 def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:
     if cfg.soft_update_tau is not None:
         return SoftUpdate(loss, tau=cfg.soft_update_tau), False
@@ -112,7 +121,7 @@ def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) 
                       action_space=env.full_action_spec[ACTION])
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode)
+    return Algorithm(cfg.name, policy, _guided(env, cfg, explore_policy), loss, updater, explore, per_episode)
 
 
 def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
@@ -134,7 +143,8 @@ def build_idqn(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
                   done=(GROUP, "done"), terminated=(GROUP, "terminated"))
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode, _per_agent_done)
+    return Algorithm(cfg.name, policy, _guided(env, cfg, explore_policy), loss, updater, explore, per_episode,
+                     _per_agent_done)
 
 
 def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
@@ -150,7 +160,7 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
     loss = ZDRLLoss(actor.value_network, mixer, gamma=cfg.gamma, n_quantiles=cfg.n_quantiles,
                     tau_grid=cfg.tau_grid, huber_eta=cfg.huber_eta, double_q=cfg.double_q)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, actor.policy, actor.exploration_policy, loss, updater,
+    return Algorithm(cfg.name, actor.policy, _guided(env, cfg, actor.exploration_policy), loss, updater,
                      actor.exploration_policy[-1], per_episode)
 
 
@@ -173,8 +183,8 @@ def build_qtran(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algo
                      lambda_opt=cfg.lambda_opt, lambda_nopt=cfg.lambda_nopt, td_loss=cfg.td_loss,
                      double_q=cfg.double_q)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, nets.policy, nets.exploration_policy, loss, updater, nets.exploration_policy[-1],
-                     per_episode)
+    return Algorithm(cfg.name, nets.policy, _guided(env, cfg, nets.exploration_policy), loss, updater,
+                     nets.exploration_policy[-1], per_episode)
 
 
 def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
