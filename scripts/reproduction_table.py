@@ -80,16 +80,16 @@ def table(folder: Path) -> list[str]:
         r = t4.get(method)
         if r is None:
             continue
-        low, high = (float(v) for v in r["time_per_iteration_ci"].split(";"))
-        out.append(f"| Table IV: {LABEL[method]} time per iteration | {1e3 * float(r['paper_time_per_iteration_s']):.1f} ms"
-                   f" | {1e3 * float(r['time_per_iteration_s']):.2f} ms [{1e3 * low:.2f}, {1e3 * high:.2f}] | not comparable |")
-        ilow, ihigh = (float(v) for v in r["iterations_ci"].split(";"))
-        out.append(f"| Table IV: {LABEL[method]} iterations to converge | {int(float(r['paper_iterations'])):,} | "
-                   f"{float(r['iterations_to_converge']):.0f} [{ilow:.0f}, {ihigh:.0f}] of "
-                   f"{float(r['iterations_total']):.0f} | not comparable |")
-        tlow, thigh = (float(v) for v in r["total_time_ci"].split(";"))
-        out.append(f"| Table IV: {LABEL[method]} total time to converge | {float(r['paper_total_time_s']):.1f} s | "
-                   f"{float(r['total_time_to_converge_s']):.2f} s [{tlow:.2f}, {thigh:.2f}] | not comparable |")
+        for what, key, ci_key, paper, unit, scale, digits, tail in (
+                ("time per iteration", "time_per_iteration_s", "time_per_iteration_ci",
+                 f"{1e3 * float(r['paper_time_per_iteration_s']):.1f} ms", " ms", 1e3, 2, ""),
+                ("iterations to converge", "iterations_to_converge", "iterations_ci",
+                 f"{int(float(r['paper_iterations'])):,}", "", 1.0, 0, f" of {float(r['iterations_total']):.0f}"),
+                ("total time to converge", "total_time_to_converge_s", "total_time_ci",
+                 f"{float(r['paper_total_time_s']):.1f} s", " s", 1.0, 2, "")):
+            low, high = (scale * float(v) for v in r[ci_key].split(";"))
+            out.append(f"| Table IV: {LABEL[method]} {what} | {paper} | {scale * float(r[key]):.{digits}f}{unit} "
+                       f"[{low:.{digits}f}, {high:.{digits}f}]{tail} | not comparable |")
         if zd is not None and method != "zdrl":
             paper_ratio = float(r["paper_time_per_iteration_s"]) / float(zd["paper_time_per_iteration_s"])
             ratio = float(r["time_per_iteration_s"]) / float(zd["time_per_iteration_s"])

@@ -20,13 +20,13 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
 
-from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.guided import GuidedExploration
+from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_qtran_networks,
-                                  make_zd_mixer_module, make_zdrl_actor)
+from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_q_value_policy,
+                                  make_qtran_networks, make_zd_mixer_module, make_zdrl_actor)
 from uavtrack_rl.objectives import QTranLoss, ZDRLLoss
 
 GROUP = "agents"
@@ -74,12 +74,11 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
     allowed actions' values), and the EGreedyModule."""
     mlp = _agent_mlp(env, cfg, env.n_actions)
     net = TensorDictModule(mlp, in_keys=[OBS], out_keys=[ACTION_VALUE])
-    schedule = dict(action_mask_key=MASK, group=GROUP, device=env.device)
-    value_policy, _ = make_q_policies(net, env.full_action_spec, **schedule)
+    value_policy = make_q_value_policy(net, env.full_action_spec, group=GROUP, action_mask_key=MASK)
     policy, explore_policy = make_q_policies(
         net, env.full_action_spec, eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
-        annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)), greedy_net=mlp, observation_key=OBS,
-        **schedule)
+        annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)), group=GROUP, action_mask_key=MASK,
+        greedy_net=mlp, observation_key=OBS, device=env.device)
     return value_policy, policy, explore_policy, explore_policy[-1]
 
 

@@ -10,6 +10,7 @@ from uavtrack_rl.modules.quantile import (
     ZDRLActor,
     make_agents_action_spec,
     make_q_policies,
+    make_q_value_policy,
     make_zdrl_actor,
 )
 from uavtrack_rl.modules.qtran import JointActionValueNet, QTranNetworks, make_qtran_networks
@@ -30,6 +31,7 @@ __all__ = [
     "layer_norm_kwargs",
     "make_agents_action_spec",
     "make_q_policies",
+    "make_q_value_policy",
     "make_qtran_networks",
     "make_zd_mixer_module",
     "make_zdrl_actor",

@@ -23,10 +23,10 @@ from torchrl.data import Binary, Categorical, Composite, MultiCategorical, Tenso
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule
 
-__all__ = ["MaskedEGreedyModule", "masked_uniform_sample"]
+__all__ = ["MaskedEGreedyModule", "distinct_rows", "masked_uniform_sample"]
 
 
-def _distinct_rows(mask: torch.Tensor) -> torch.Tensor:
+def distinct_rows(mask: torch.Tensor) -> torch.Tensor:
     """``mask`` with every broadcast (stride-0) batch dim narrowed to size 1: the rows that differ.
 
     A constant mask expanded over the scenarios (``(A, U)`` -> ``(E, A, U)``) gives ``(1, A, U)``.
@@ -75,7 +75,7 @@ def masked_uniform_sample(
         raise ValueError(f"masked_uniform_sample expects a bool mask, got {mask.dtype}.")
     batch_shape = torch.Size(mask.shape[:-1] if batch_shape is None else batch_shape)
     n_actions = mask.shape[-1]
-    mask = _distinct_rows(mask.expand(*batch_shape, n_actions))
+    mask = distinct_rows(mask.expand(*batch_shape, n_actions))
     distinct_shape = mask.shape[:-1]
     n_rows = distinct_shape.numel()
     device = mask.device

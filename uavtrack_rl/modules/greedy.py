@@ -12,6 +12,8 @@ import torch
 from torch import nn
 from torchrl.modules import QValueModule
 
+from uavtrack_rl.modules.exploration import distinct_rows
+
 __all__ = ["FastQValueModule", "MaskedGreedyHead"]
 
 
@@ -80,11 +82,9 @@ class MaskedGreedyHead(nn.Module):
         hidden, batch_shape = self.net.hidden(observation)  # (A, B', H)
         weight, bias = self.net.linear_head()  # (A, U, H), (A, U)
         n_agents, n_actions = weight.shape[:2]
-        if action_mask is not None:
-            distinct = action_mask
-            for dim in range(action_mask.ndim - 2):  # narrow the stride-0 (broadcast) batch dims
-                if distinct.stride(dim) == 0 and distinct.shape[dim] > 1:
-                    distinct = distinct.narrow(dim, 0, 1)
+        if action_mask is not None:  # the rows that differ: a mask broadcast over scenarios is one (A, U)
+            distinct = distinct_rows(action_mask)
+            distinct = distinct.expand(*distinct.shape[:-2], n_agents, n_actions)  # an agent dim broadcast too
         if action_mask is None or distinct.shape[:-2].numel() != 1:
             out = torch.baddbmm(bias.unsqueeze(1), hidden, weight.transpose(1, 2))  # (A, B', U)
             if action_mask is not None:
@@ -95,8 +95,8 @@ class MaskedGreedyHead(nn.Module):
             value = hidden.new_empty(hidden.shape[:2])
             action = torch.empty(hidden.shape[:2], dtype=torch.int64, device=hidden.device)
             for agents, span, columns in self._groups(distinct.reshape(n_agents, n_actions)):
-                h = hidden[span] if span is not None else hidden.index_select(0, agents)
-                w, b = weight[agents], bias[agents]
+                index = span if span is not None else agents  # a slice (no copy) for consecutive agents
+                h, w, b = hidden[index], weight[index], bias[index]
                 if columns is not None:
                     w, b = w.gather(1, columns.unsqueeze(-1).expand(-1, -1, w.shape[-1])), b.gather(1, columns)
                 v, i = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2)).max(-1)  # (g, B')

@@ -30,6 +30,7 @@ __all__ = [
     "ZDRLActor",
     "make_agents_action_spec",
     "make_q_policies",
+    "make_q_value_policy",
     "make_zdrl_actor",
 ]
 
@@ -162,12 +163,6 @@ class QuantileAgentNet(nn.Module):
             raise TypeError("QuantileAgentNet supports Linear layers + parameter-free activations only.")
         self._head_key = self.mlp.head_key
 
-    def _hidden(
-        self, observation: torch.Tensor, params: TensorDictBase
-    ) -> tuple[torch.Tensor, torch.Size]:
-        """Last hidden layer, agent-major ``(A, B', H)`` with ``B' = prod(*B)``, and ``*B``."""
-        return self.mlp.hidden(observation, params)
-
     def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``.
 
@@ -187,8 +182,8 @@ class QuantileAgentNet(nn.Module):
     def hidden(
         self, observation: torch.Tensor, params: TensorDictBase | None = None
     ) -> tuple[torch.Tensor, torch.Size]:
-        """Last hidden layer, agent-major ``(A, B', H)``, and the batch shape ``*B``."""
-        return self._hidden(observation, self.mlp.params if params is None else params)
+        """Last hidden layer, agent-major ``(A, B', H)`` with ``B' = prod(*B)``, and ``*B``."""
+        return self.mlp.hidden(observation, params)
 
     def linear_head(self, params: TensorDictBase | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The quantile-averaged head of ``M(o_m, a)``: weight ``(A, U, H)``, bias ``(A, U)``."""
@@ -213,7 +208,7 @@ class QuantileAgentNet(nn.Module):
         target copy); the module's own when ``None``. The same holds for the methods below.
         """
         params = self.mlp.params if params is None else params
-        hidden, batch_shape = self._hidden(observation, params)
+        hidden, batch_shape = self.hidden(observation, params)
         weight, bias = self._head(params)
         out = torch.baddbmm(bias.flatten(1).unsqueeze(1), hidden, weight.flatten(1, 2).transpose(1, 2))
         return self._to_batch_major(out, batch_shape).unflatten(
@@ -231,7 +226,7 @@ class QuantileAgentNet(nn.Module):
         Equals gathering ``self(observation)`` at ``action``, at ``1 / U`` of the head's cost.
         """
         params = self.mlp.params if params is None else params
-        hidden, batch_shape = self._hidden(observation, params)
+        hidden, batch_shape = self.hidden(observation, params)
         weight, bias = self._head(params)
         quantiles = _GatheredHead.apply(hidden, weight, bias, self._to_agent_major(action, 0))
         return self._to_batch_major(quantiles, batch_shape)
@@ -245,7 +240,7 @@ class QuantileAgentNet(nn.Module):
         over the quantiles: ``U`` outputs instead of ``U * N``.
         """
         params = self.mlp.params if params is None else params
-        hidden, batch_shape = self._hidden(observation, params)
+        hidden, batch_shape = self.hidden(observation, params)
         return self._to_batch_major(self._means(hidden, params), batch_shape)
 
     def _means(self, hidden: torch.Tensor, params: TensorDictBase) -> torch.Tensor:
@@ -270,7 +265,7 @@ class QuantileAgentNet(nn.Module):
             ``action`` ``(*B, A)`` int64 and its quantiles ``(*B, A, N)``.
         """
         params = self.mlp.params if params is None else params
-        hidden, batch_shape = self._hidden(observation, params)
+        hidden, batch_shape = self.hidden(observation, params)
         means = self._means(hidden, params)  # (A, B', U)
         if action_mask is not None:
             mask = self._to_agent_major(action_mask, 1)
@@ -362,6 +357,31 @@ def make_agents_action_spec(
     )
 
 
+def make_q_value_policy(
+    value_network: TensorDictModuleBase,
+    action_spec_composite: Composite,
+    *,
+    group: str = "agents",
+    action_mask_key: NestedKey | None = None,
+) -> TensorDictSequential:
+    """``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule` (as
+    :class:`~uavtrack_rl.modules.FastQValueModule`): the masked values of every action, the greedy
+    action and its value, i.e. what TorchRL's value losses (``QMixerLoss``, ``DQNLoss``) read."""
+    if action_mask_key is None:
+        action_mask_key = (group, "action_mask")
+    action_value_key = (group, "action_value")
+    return TensorDictSequential(
+        value_network,
+        FastQValueModule(
+            action_value_key=action_value_key,
+            action_mask_key=action_mask_key,
+            out_keys=[(group, "action"), action_value_key, (group, "chosen_action_value")],
+            spec=action_spec_composite,
+            action_space="categorical",
+        ),
+    )
+
+
 def make_q_policies(
     value_network: TensorDictModuleBase,
     action_spec_composite: Composite,
@@ -390,28 +410,19 @@ def make_q_policies(
     with :class:`~uavtrack_rl.modules.MaskedGreedyHead` on it instead (the same greedy action and
     value, only the allowed outputs computed; no ``(group, "action_value")`` written), reading
     ``observation_key`` (default ``(group, "observation")``). A loss that needs the values of every
-    action keeps ``value_network`` (or ``make_q_policies(value_network, ...)[0]``).
+    action keeps ``value_network`` (or :func:`make_q_value_policy`).
     """
     if action_mask_key is None:
         action_mask_key = (group, "action_mask")
-    action_value_key, action_key = (group, "action_value"), (group, "action")
-    chosen_key = (group, "chosen_action_value")
+    action_key = (group, "action")
     if greedy_net is None:
-        policy = TensorDictSequential(
-            value_network,
-            FastQValueModule(
-                action_value_key=action_value_key,
-                action_mask_key=action_mask_key,
-                out_keys=[action_key, action_value_key, chosen_key],
-                spec=action_spec_composite,
-                action_space="categorical",
-            ),
-        )
+        policy = make_q_value_policy(value_network, action_spec_composite, group=group,
+                                     action_mask_key=action_mask_key)
     else:
         observation_key = (group, "observation") if observation_key is None else observation_key
         policy = TensorDictSequential(TensorDictModule(
             MaskedGreedyHead(greedy_net), in_keys=[observation_key, action_mask_key],
-            out_keys=[action_key, chosen_key]))
+            out_keys=[action_key, (group, "chosen_action_value")]))
     exploration_policy = TensorDictSequential(
         policy,
         MaskedEGreedyModule(
