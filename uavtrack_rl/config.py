@@ -257,6 +257,7 @@ class AlgoConfig:
 
     name: str = "zdrl"  # zdrl | vdn | qmix | idqn | qtran | mappo | ippo | pursuit | random | planner
     gamma: float = 0.9  # Table III
+    n_steps: int = 1  # [D] extension (off-policy methods): n-step targets; 1 = the paper's one-step TD
     lr: float = 5.0e-4  # Table III
     hidden_layers: int = 2  # Table III: 2 x 64
     hidden_units: int = 64
@@ -311,6 +312,9 @@ class TrainConfig:
     checkpoint_every_batches: int = 10
     save_buffer: bool = False
     threads: int = 0  # torch CPU threads, 0 = torch default
+    # [D] keep freed memory in the process heap (glibc mallopt; uavtrack_rl.training.runtime):
+    # faster updates and env steps, identical numbers; false = the C library's defaults
+    malloc_tuning: bool = True
     progress: bool = True
     max_minutes: Optional[float] = None  # stop (cleanly, with results) after this wall time
 
@@ -468,6 +472,10 @@ def validate_train_config(cfg: "RootConfig") -> None:
     a, t = cfg.algo, cfg.train
     _check(a.name in ALGORITHM_NAMES, "algo.name", a.name, f"must be one of {list(ALGORITHM_NAMES)}")
     _check(0 <= a.gamma < 1, "algo.gamma", a.gamma, "must lie in [0, 1)")
+    _check(a.n_steps >= 1, "algo.n_steps", a.n_steps, "must be >= 1 (1 = one-step targets)")
+    _check(a.n_steps == 1 or a.name not in ("mappo", "ippo", "pursuit", "random", "planner"), "algo.n_steps",
+           a.n_steps, f"must be 1 for algo.name={a.name!r}: n-step targets are for the off-policy methods "
+           "(zdrl, vdn, qmix, idqn, qtran; MAPPO and IPPO use GAE, gae_lambda)")
     _check(a.lr > 0, "algo.lr", a.lr, "must be > 0")
     _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
            (a.hidden_layers, a.hidden_units), "must both be >= 1")

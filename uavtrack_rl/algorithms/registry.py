@@ -130,6 +130,9 @@ def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
     for key in ("done", "terminated"):
         flag = batch.get(("next", key))
         batch.set(("next", GROUP, key), flag.unsqueeze(-2).expand(*flag.shape[:-1], a, 1))
+    steps = batch.get("steps_to_next_obs", None)  # n-step transitions: TorchRL's TD0 takes its shape
+    if steps is not None:  # from the reward it discounts, here the per-agent one
+        batch.set("steps_to_next_obs", steps.unsqueeze(-2).expand(*steps.shape[:-1], a, 1))
     return batch
 
 

@@ -15,6 +15,8 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 from torchrl.objectives.value import ValueEstimatorBase
 
+from uavtrack_rl.objectives._discount import bootstrap_discount
+
 __all__ = ["QTranLoss", "TD_LOSSES"]
 
 TD_LOSSES = ("l2", "smooth_l1", "l1")
@@ -130,6 +132,8 @@ class QTranLoss(LossModule):
                 Defaults to ``"terminated"``.
             priority_weight (NestedKey): importance weights of a prioritized sampler.
                 Defaults to ``"priority_weight"``.
+            steps_to_next_obs (NestedKey): slots to the ``"next"`` observation of an n-step
+                transition: the target discounts by ``gamma ** k``. Defaults to ``"steps_to_next_obs"``.
         """
 
         action_value: NestedKey = ("agents", "action_value")
@@ -142,6 +146,7 @@ class QTranLoss(LossModule):
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
         priority_weight: NestedKey = "priority_weight"
+        steps_to_next_obs: NestedKey = "steps_to_next_obs"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -298,7 +303,8 @@ class QTranLoss(LossModule):
             terminated = next_td.get(keys.terminated, None)
             if terminated is None:
                 terminated = next_td.get(keys.done)
-            target = reward + self.gamma * (~terminated).to(reward.dtype) * next_joint_value  # y
+            discount = bootstrap_discount(self.gamma, tensordict, keys.steps_to_next_obs, reward)  # gamma or gamma^k
+            target = reward + discount * (~terminated).to(reward.dtype) * next_joint_value  # y
 
         loss_td = distance_loss(joint_value, target, self.td_loss)
         loss_opt = (greedy_sum - greedy_joint_value + state_value).square()

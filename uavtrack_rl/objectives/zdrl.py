@@ -18,6 +18,7 @@ from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import ValueEstimatorBase
 
 from uavtrack_rl.modules.quantile import QuantileAgentNet
+from uavtrack_rl.objectives._discount import bootstrap_discount
 
 __all__ = ["ZDRLLoss", "quantile_fractions", "quantile_huber_loss", "TAU_GRIDS"]
 
@@ -226,6 +227,9 @@ class ZDRLLoss(LossModule):
                 limit is not a termination). Defaults to ``"terminated"``.
             priority_weight (NestedKey): importance weights of a prioritized sampler.
                 Defaults to ``"priority_weight"``.
+            steps_to_next_obs (NestedKey): slots between a sample's observation and its
+                ``"next"`` one (n-step transitions, TorchRL's ``MultiStepTransform``): the target
+                discounts by ``gamma ** k``; ``gamma`` when absent. Defaults to ``"steps_to_next_obs"``.
         """
 
         action_quantiles: NestedKey = ("agents", "action_quantiles")
@@ -239,6 +243,7 @@ class ZDRLLoss(LossModule):
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
         priority_weight: NestedKey = "priority_weight"
+        steps_to_next_obs: NestedKey = "steps_to_next_obs"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -474,14 +479,15 @@ class ZDRLLoss(LossModule):
             chosen, next_chosen = self._agent_quantiles_generic(tensordict)
 
         pred = self._mix(tensordict, chosen, target=False)  # Z_T(o, a, tau_i), (*B, N), eq. 17
-        with torch.no_grad():  # y_j = R + gamma (1 - terminated) Z_T^-(o', a', tau_j)
+        with torch.no_grad():  # y_j = R + gamma^k (1 - terminated) Z_T^-(o', a', tau_j), k = 1 or n
             next_td = tensordict.get("next")
             next_global = self._mix(next_td, next_chosen, target=True)
             reward = next_td.get(keys.reward)  # (*B, 1)
             terminated = next_td.get(keys.terminated, None)
             if terminated is None:
                 terminated = next_td.get(keys.done)
-            target = reward + self.gamma * (~terminated).to(reward.dtype) * next_global
+            discount = bootstrap_discount(self.gamma, tensordict, keys.steps_to_next_obs, reward)  # gamma or gamma^k
+            target = reward + discount * (~terminated).to(reward.dtype) * next_global
 
         loss = quantile_huber_loss(pred, target, self.taus, self.huber_eta, reduction="none")  # eq. 18
         tensordict.set(keys.priority, loss.detach().unsqueeze(-1), inplace=True)

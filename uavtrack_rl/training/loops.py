@@ -6,7 +6,8 @@ evaluation schedule, logging, checkpoints and ``results.json``; it hands every c
 
 - :class:`OffPolicyLoop` (ZD-RL, VDN, QMIX, QTRAN, IDQN): uniform replay
   (``TensorDictReplayBuffer`` + ``LazyTensorStorage`` + ``RandomSampler``), ``updates_per_batch``
-  sampled updates per batch, target-network updates, epsilon annealing;
+  sampled updates per batch, target-network updates, epsilon annealing; ``algo.n_steps > 1``
+  stores n-step transitions (TorchRL's ``MultiStepTransform``);
 - :class:`OnPolicyLoop` (MAPPO, IPPO): TorchRL's ``GAE`` on the batch just collected, then
   ``algo.ppo_epochs`` passes of ``algo.num_minibatches`` shuffled minibatches of ``ClipPPOLoss``.
 
@@ -30,6 +31,10 @@ BUFFER_KEYS = [
     ("next", "truncated"), "crlb_full_power_m", ("next", "crlb_full_power_m"),
 ]
 REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
+# TorchRL's key for the slots between a transition's observation and its "next" one: its value
+# estimators (VDN, QMIX, IDQN) and this project's losses (ZD-RL, QTRAN) discount by gamma ** it.
+STEPS_KEY = "steps_to_next_obs"
+_DONE_KEYS = ("done", "terminated", "truncated")
 _DIAGNOSTICS = ("entropy", "kl_approx", "clip_fraction")  # ClipPPOLoss outputs logged beside the losses
 
 
@@ -48,7 +53,8 @@ def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
 
     ``algo.shaping=log_crlb`` adds Ng et al.'s potential-based term
     ``r' = r + gamma (1 - terminated) Phi(s') - Phi(s)`` with ``Phi(s) = -kappa ln(C(s) / 1 m)``,
-    ``kappa`` = ``algo.shaping_scale`` (reward units) and ``C(s)`` = the env's ``crlb_full_power_m``:
+    ``kappa`` = ``algo.shaping_scale`` (reward units) and ``C(s)`` = the env's ``crlb_full_power_m``
+    (on an n-step transition ``gamma ** k`` and ``s'`` k slots on: the sum of the k shaped rewards):
     the CRLB of the UAVs' geometry in that slot at full transmit power. A function of positions
     only: the power of the slot before (not in the observation) does not enter it, and the log
     tames the heavy tail of near-coplanar formations. Then ``r'`` is multiplied by
@@ -59,7 +65,10 @@ def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
         alive = 1.0 - td.get(("next", "terminated")).to(td.get(("next", "reward")).dtype)
         phi = td.get("crlb_full_power_m").log()
         phi_next = td.get(("next", "crlb_full_power_m")).log()
-        bonus = algo_cfg.shaping_scale * (phi - algo_cfg.gamma * alive * phi_next)
+        discount = algo_cfg.gamma  # an n-step transition: the potentials telescope to gamma ** k
+        if STEPS_KEY in td.keys():
+            discount = discount ** td.get(STEPS_KEY).to(phi.dtype)
+        bonus = algo_cfg.shaping_scale * (phi - discount * alive * phi_next)
     for key in REWARD_KEYS:
         if key not in td.keys(True):
             continue
@@ -109,15 +118,40 @@ class OffPolicyLoop(_Loop):
         t = cfg.train
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(t.buffer_size, device=device),
                                              sampler=RandomSampler(), batch_size=t.batch_size)
+        self.multistep = None
+        if cfg.algo.n_steps > 1:
+            from torchrl.envs.transforms import MultiStepTransform
+
+            self.multistep = MultiStepTransform(cfg.algo.n_steps, cfg.algo.gamma,
+                                                reward_keys=[key[1:] for key in REWARD_KEYS])
+
+    def n_step(self, data: TensorDictBase) -> TensorDictBase:
+        """``(E, T)`` one-step transitions -> n-step ones (``algo.n_steps``), TorchRL's
+        ``MultiStepTransform``: the discounted sum of the next ``k <= n`` rewards (the window ends
+        early at ``done``), ``"next"`` ``k`` slots on, ``steps_to_next_obs = k``. It holds back
+        each batch's last ``n`` slots until the next batch completes them (the first batch gives
+        ``T - n``). Added here: the window's flags are its *last* slot's (TorchRL keeps the first
+        slot's), so a termination inside the window stops the bootstrap."""
+        if self.multistep is None:
+            return data
+        for key in _DONE_KEYS:  # carried to the window's end like an observation
+            data.set(("next", "window_end", key), data.get(("next", key)))
+        data = self.multistep.inv(data)
+        if data is None:  # fewer than n slots seen so far
+            return None
+        for key in _DONE_KEYS:
+            data.set(("next", key), data.get(("next", "window_end", key)))
+        data.set(STEPS_KEY, data.get(STEPS_KEY).unsqueeze(-1))  # (E, T, 1), as the team reward
+        return data
 
     def process(self, data: TensorDictBase) -> tuple[int, dict[str, float]]:
         """Store the batch, run ``updates_per_batch`` updates; returns (episodes finished, logs)."""
         t, algo = self.cfg.train, self.algo
-        data = data.reshape(-1).select(*BUFFER_KEYS)
-        ok = finite_rows(data)
-        self.buffer.extend(data[ok] if not ok.all() else data)
         finished = int(data.get(("next", "done")).sum())
         algo.exploration.step(data.numel())
+        data = self.n_step(data)
+        if data is not None:
+            self._store(data)
         logs: dict[str, float] = {}
         if len(self.buffer) >= max(t.batch_size, t.init_random_frames):
             for _ in range(t.updates_per_batch):
@@ -132,6 +166,12 @@ class OffPolicyLoop(_Loop):
                 algo.target_updater.step()
         logs["epsilon"] = float(algo.exploration.eps)
         return finished, logs
+
+    def _store(self, data: TensorDictBase) -> None:
+        keys = BUFFER_KEYS if self.multistep is None else [*BUFFER_KEYS, STEPS_KEY]
+        data = data.reshape(-1).select(*keys)
+        ok = finite_rows(data)
+        self.buffer.extend(data[ok] if not ok.all() else data)
 
     def state_dict(self) -> dict[str, Any]:
         if not self.cfg.train.save_buffer or not len(self.buffer):
@@ -173,4 +213,4 @@ class OnPolicyLoop(_Loop):
         return finished, logs
 
 
-__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "finite_rows", "learning_rewards"]
+__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "STEPS_KEY", "finite_rows", "learning_rewards"]

@@ -26,6 +26,7 @@ from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, v
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
 from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
+from uavtrack_rl.training.runtime import keep_freed_memory
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
@@ -52,6 +53,8 @@ class Trainer:
         t = self.cfg.train
         if t.threads:
             torch.set_num_threads(t.threads)
+        if t.malloc_tuning:
+            keep_freed_memory()
         torch.manual_seed(self.cfg.seed)
         self.env = make_env(self.cfg, num_envs=self.cfg.num_envs, seed=self.cfg.seed)
         self.eval_env = make_env(self.cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
@@ -263,7 +266,7 @@ def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
 
 # Keys that may differ between a run's checkpoint and the config that finds it (auto_resume).
 _RUNTIME_KEYS = ("resume", "auto_resume", "device")
-_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes")
+_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes", "malloc_tuning")
 
 
 def _config_difference(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> str | None:
