@@ -11,7 +11,7 @@ Every default is the paper's value (SPEC.md) or a documented decision ([D] in RE
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -173,6 +173,12 @@ class RewardConfig:
     error_clip_m: float = 1000.0  # [D]
     energy_weight: float = 0.0  # reward units per joule of transmit energy
     terminate_on_violation: bool = False  # [D]
+    # [D] extension (issue 8), learning only: 0 = the slot's realised error (the paper); K >= 1 =
+    # its conditional expectation given the flown geometry, estimated from K fresh draws of the
+    # slot's measurement noise (channel + ranges, the same positions, power and previous estimate,
+    # a separate generator): E[r' | s, a] = E[r | s, a], so the optimal policy is unchanged. The
+    # evaluation always uses the realised error (the trainer's eval env sets 0).
+    expected_samples: int = 0
 
 
 @dataclass
@@ -248,7 +254,7 @@ ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran", "mappo", "ippo", "pur
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
-SHAPINGS = ("none", "log_crlb")
+SHAPINGS = ("none", "log_crlb", "expected_cost")
 
 
 @dataclass
@@ -282,7 +288,9 @@ class AlgoConfig:
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
     reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
-    shaping: str = "none"  # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power)
+    # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power) |
+    # expected_cost (Phi = -kappa x the geometry's expected cost at full power; env.reward.expected_samples >= 1)
+    shaping: str = "none"
     shaping_scale: float = 100.0  # kappa of Phi(s), reward units
     # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
     centralized_critic: bool = True  # MAPPO; false = IPPO
@@ -382,6 +390,14 @@ def register_configs() -> None:
 register_configs()
 
 
+def evaluation_config(cfg: "RootConfig") -> "RootConfig":
+    """``cfg`` as an evaluation env sees it: the paper's realised reward (``env.reward.expected_samples``
+    is a learning-only option), everything else unchanged."""
+    if cfg.env.reward.expected_samples == 0:
+        return cfg
+    return replace(cfg, env=replace(cfg.env, reward=replace(cfg.env.reward, expected_samples=0)))
+
+
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
     if not cond:
         raise ConfigError(key, value, allowed)
@@ -445,6 +461,12 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
     _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
+    _check(r.expected_samples >= 0, f"{p}.reward.expected_samples", r.expected_samples,
+           "must be >= 0 (0 = the realised error)")
+    _check(r.expected_samples == 0 or (r.mode == "paper" and env.localization.name in ("tswls", "ml")),
+           f"{p}.reward.expected_samples", r.expected_samples,
+           f"must be 0 unless {p}.reward.mode=paper and {p}.localization.name is tswls or ml (got "
+           f"{r.mode!r}, {env.localization.name!r}: the tracking filter's state is not redrawn)")
     o = env.obs
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
     _check(o.frame in OBS_FRAMES, f"{p}.obs.frame", o.frame, f"must be one of {list(OBS_FRAMES)}")
@@ -498,6 +520,8 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
     _check(a.reward_scale > 0, "algo.reward_scale", a.reward_scale, "must be > 0 (a scale keeps the optimal policy)")
     _check(a.shaping in SHAPINGS, "algo.shaping", a.shaping, f"must be one of {list(SHAPINGS)}")
+    _check(a.shaping != "expected_cost" or cfg.env.reward.expected_samples > 0, "algo.shaping", a.shaping,
+           "expected_cost needs env.reward.expected_samples >= 1 (its potential is the env's expected cost)")
     _check(a.shaping_scale >= 0, "algo.shaping_scale", a.shaping_scale, "must be >= 0")
     _check(a.ppo_epochs >= 1, "algo.ppo_epochs", a.ppo_epochs, "must be >= 1")
     _check(1 <= a.num_minibatches <= t.frames_per_batch, "algo.num_minibatches", a.num_minibatches,

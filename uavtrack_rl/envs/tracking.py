@@ -35,6 +35,7 @@ from uavtrack_rl.sim import (
 
 _DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
 _DB_TO_NEPER = math.log(10.0) / 10.0  # 10^(x/10) = exp(x * this)
+_REWARD_SEED_OFFSET = 0x5EED  # the expected-error reward's generator: seed + this
 
 
 def _distance(a: Tensor, b: Tensor) -> Tensor:
@@ -165,6 +166,7 @@ class UAVTrackingEnv(EnvBase):
         self._t = torch.zeros(e, dtype=torch.long, device=self.device)
         self._estimate = torch.zeros(e, 3, **f)
         self._range_sums = torch.zeros(e, self.n_passive, **f)
+        self._expected_cost_full = torch.zeros(e, **f)  # env.reward.expected_samples > 0 only
         self._last: Measurement | None = None  # latest measurement of every scenario
         self._set_seed(seed)
 
@@ -193,6 +195,8 @@ class UAVTrackingEnv(EnvBase):
             shape=(e,), device=dev)
         if self.cfg.localization.name == "tracking":
             self.full_observation_spec["pcrlb_m"] = real(1)
+        if self.cfg.reward.expected_samples:
+            self.full_observation_spec["expected_cost_full_power_m"] = real(1)
         self.full_action_spec = Composite(
             agents=Composite(
                 action=Categorical(u, shape=(e, a), device=dev, dtype=torch.long,
@@ -211,6 +215,9 @@ class UAVTrackingEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator(device=self.device)
         self._rng.manual_seed(0 if seed is None else int(seed))
+        # env.reward.expected_samples' noise draws: their own stream, so the physics is unchanged
+        self._reward_rng = torch.Generator(device=self.device)
+        self._reward_rng.manual_seed(_REWARD_SEED_OFFSET + (0 if seed is None else int(seed)))
 
     # ---------------------------------------------------------------- physics
     def _trajectories(self, n: int) -> Tensor:
@@ -236,11 +243,13 @@ class UAVTrackingEnv(EnvBase):
         return make_trajectory(t.name, n, self.cfg.episode_slots, generator=self._rng, **params, **common)
 
     def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
-                 target_distance: Tensor) -> Measurement:
+                 target_distance: Tensor, generator: torch.Generator | None = None) -> Measurement:
         """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB.
 
-        ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first).
+        ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first); ``generator`` draws the
+        slot's noise (the env's own when None).
         """
+        generator = self._rng if generator is None else generator
         cfg, ch = self.cfg, self.channel_cfg
         active, passive = uav_pos[:, 0], uav_pos[:, 1:]
         d0, dm = target_distance[:, 0], target_distance[:, 1:]  # (n,), (n, M)
@@ -252,11 +261,11 @@ class UAVTrackingEnv(EnvBase):
             calib_distance_m=noise.calib_distance_m)
         true_sums = d0.unsqueeze(-1) + dm  # eq. 2
         range_sums = true_sums + variance.sqrt() * torch.randn(
-            true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
+            true_sums.shape, generator=generator, device=self.device, dtype=self.dtype)
         _, tx_energy = transmit_energy(power_w, torch.exp(snr_db * _DB_TO_NEPER), payload_bits=sensing.payload_bits,
                                        bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
         link = bs_link(  # SPEC 7, eqs. 7-12
-            passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,
+            passive, self._bs_position, generator=generator, X=ch.los_x, Y=ch.los_y,
             eta_los_db=ch.eta_los_db, eta_nlos_db=ch.eta_nlos_db, mu_los=ch.mu_los, mu_nlos=ch.mu_nlos,
             carrier_hz=cfg.link.carrier_hz, shadow_var_los_db2=ch.shadow_var_los_db2,
             shadow_var_nlos_db2=ch.shadow_var_nlos_db2, tx_power_w=cfg.link.tx_power_w,
@@ -380,6 +389,8 @@ class UAVTrackingEnv(EnvBase):
             "step_count": self._t.unsqueeze(-1).clone(),
             **({"pcrlb_m": position_rmse(CVCovariance.unpack(meas.pcrlb_cov)).to(self.dtype).unsqueeze(-1)}
                if meas.pcrlb_cov.shape[-1] else {}),
+            **({"expected_cost_full_power_m": self._expected_cost_full.unsqueeze(-1).clone()}
+               if self.cfg.reward.expected_samples else {}),
             "terminated": terminated, "truncated": truncated, "done": terminated | truncated,
         }
         if reward is not None:
@@ -415,6 +426,9 @@ class UAVTrackingEnv(EnvBase):
             self._t = _put(self._t, idx, 0)
             self._estimate = _put(self._estimate, idx, meas.estimate)
             self._range_sums = _put(self._range_sums, idx, meas.range_sums)
+            if cfg.reward.expected_samples:
+                self._expected_cost_full = _put(self._expected_cost_full, idx, self._expected_error(
+                    pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None, _distance(pos, path[:, :1])))
             self._last = meas if self._last is None else Measurement(
                 *[_put(old, idx, new) for old, new in zip(self._last, meas)])
         target = self._current_target()
@@ -423,6 +437,18 @@ class UAVTrackingEnv(EnvBase):
         violations = self._violations(_distance(self._uav_pos, target.unsqueeze(1)))
         return self._output(self._last, target, violations, zeros,
                             zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
+
+    def _expected_error(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
+                        target_distance: Tensor) -> Tensor:
+        """``(n,)`` the mean over ``env.reward.expected_samples`` fresh noise draws of the slot's
+        ``min(error, error_clip_m)``: the same UAV positions, target, power and previous estimate,
+        every random part of the slot (ranging noise, the BS links) drawn again from the reward's
+        own generator, all draws in one batched ``_measure`` of ``n x K`` rows."""
+        k = self.cfg.reward.expected_samples
+        rep = lambda x: None if x is None else x.repeat_interleave(k, dim=0)  # noqa: E731 (a scenario's rows adjacent)
+        draws = self._measure(rep(uav_pos), rep(target), rep(power_w), rep(previous), rep(target_distance),
+                              generator=self._reward_rng)
+        return draws.error.clamp_max(self.cfg.reward.error_clip_m).view(-1, k).mean(-1)
 
     def _current_target(self) -> Tensor:
         """``(E, 3)`` the target at each scenario's current slot."""
@@ -447,14 +473,20 @@ class UAVTrackingEnv(EnvBase):
         self._t = (self._t + 1).clamp_max(cfg.episode_slots)
         target = self._current_target()
         target_distance = _distance(self._uav_pos, target.unsqueeze(1))  # (E, A)
-        meas = self._measure(self._uav_pos, target, power_w, self._estimate, target_distance)
+        previous = self._estimate
+        meas = self._measure(self._uav_pos, target, power_w, previous, target_distance)
         self._estimate = meas.estimate
         self._range_sums = meas.range_sums
         self._last = meas
         # (6e-6f) distance constraints plus (6a) E <= E_max (which never binds: SPEC 5).
         violations = self._violations(target_distance) + (meas.transmit_energy > cfg.sensing.e_max_j)
         rw = cfg.reward
-        if rw.mode == "paper":
+        if rw.mode == "paper" and rw.expected_samples:  # [D] learning only: E[min(error, clip) | geometry]
+            tracking_cost = self._expected_error(self._uav_pos, target, power_w, previous, target_distance)
+            top = self._power_levels[-1].expand(power_w.shape)  # the geometry's cost at full power (a potential)
+            self._expected_cost_full = (tracking_cost if bool((power_w == top).all()) else self._expected_error(
+                self._uav_pos, target, top, previous, target_distance))
+        elif rw.mode == "paper":
             tracking_cost = meas.error.clamp_max(rw.error_clip_m)  # SPEC 9
         elif rw.mode == "distance":  # [D] diagnostic: mean UAV-target distance (m)
             tracking_cost = target_distance.mean(-1)

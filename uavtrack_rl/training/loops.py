@@ -31,6 +31,11 @@ BUFFER_KEYS = [
     ("next", "truncated"), "crlb_full_power_m", ("next", "crlb_full_power_m"),
 ]
 REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
+# algo.shaping: the info key whose transform is -Phi(s) / kappa (Phi the potential)
+_POTENTIALS = {"log_crlb": ("crlb_full_power_m", torch.log),
+               "expected_cost": ("expected_cost_full_power_m", lambda cost: cost)}
+# Buffer keys only some configurations have (n-step transitions; env.reward.expected_samples).
+OPTIONAL_BUFFER_KEYS = ["steps_to_next_obs", "expected_cost_full_power_m", ("next", "expected_cost_full_power_m")]
 # TorchRL's key for the slots between a transition's observation and its "next" one: its value
 # estimators (VDN, QMIX, IDQN) and this project's losses (ZD-RL, QTRAN) discount by gamma ** it.
 STEPS_KEY = "steps_to_next_obs"
@@ -57,14 +62,18 @@ def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
     (on an n-step transition ``gamma ** k`` and ``s'`` k slots on: the sum of the k shaped rewards):
     the CRLB of the UAVs' geometry in that slot at full transmit power. A function of positions
     only: the power of the slot before (not in the observation) does not enter it, and the log
-    tames the heavy tail of near-coplanar formations. Then ``r'`` is multiplied by
-    ``algo.reward_scale``. Team and per-agent rewards alike.
+    tames the heavy tail of near-coplanar formations. ``algo.shaping=expected_cost``: the same term
+    with ``Phi(s) = -kappa C(s)``, ``C(s)`` = the env's ``expected_cost_full_power_m`` (the expected
+    ``min(error, clip)`` of the geometry at full power, ``env.reward.expected_samples`` draws); with
+    ``kappa = 1 / (1 - gamma)`` it is the value a geometry would have if it stayed, so the shaped
+    reward is about ``kappa`` times the slot's improvement of the expected cost. Then ``r'`` is
+    multiplied by ``algo.reward_scale``. Team and per-agent rewards alike.
     """
     bonus = None
-    if algo_cfg.shaping == "log_crlb":
+    if algo_cfg.shaping in _POTENTIALS:
         alive = 1.0 - td.get(("next", "terminated")).to(td.get(("next", "reward")).dtype)
-        phi = td.get("crlb_full_power_m").log()
-        phi_next = td.get(("next", "crlb_full_power_m")).log()
+        key, transform = _POTENTIALS[algo_cfg.shaping]
+        phi, phi_next = transform(td.get(key)), transform(td.get(("next", key)))  # -Phi / kappa
         discount = algo_cfg.gamma  # an n-step transition: the potentials telescope to gamma ** k
         if STEPS_KEY in td.keys():
             discount = discount ** td.get(STEPS_KEY).to(phi.dtype)
@@ -168,8 +177,8 @@ class OffPolicyLoop(_Loop):
         return finished, logs
 
     def _store(self, data: TensorDictBase) -> None:
-        keys = BUFFER_KEYS if self.multistep is None else [*BUFFER_KEYS, STEPS_KEY]
-        data = data.reshape(-1).select(*keys)
+        optional = data.select(*OPTIONAL_BUFFER_KEYS, strict=False)
+        data = data.select(*BUFFER_KEYS).update(optional).reshape(-1)
         ok = finite_rows(data)
         self.buffer.extend(data[ok] if not ok.all() else data)
 

@@ -39,6 +39,7 @@ from uavtrack_rl.config import (
     SPACE_KEYS,
     AlgoConfig,
     ConfigError,
+    evaluation_config,
     RootConfig,
     to_structured,
     validate_env_config,
@@ -160,7 +161,7 @@ def evaluate_scenario(policy_for: Callable[[UAVTrackingEnv], Policy], cfg: RootC
     the trainer runs them, so with the run's own config this reproduces its final evaluation.
     """
     t = cfg.train
-    env = make_env(cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
+    env = make_env(evaluation_config(cfg), num_envs=t.eval_episodes, seed=t.eval_seed)
     metrics, rollout = evaluate(policy_for(env), env, t.eval_seed)
     record: dict[str, Any] = {"eval": metrics, "reference": {}}
     for name in reference_names() if references is None else references:

@@ -22,7 +22,8 @@ from tqdm.auto import tqdm
 
 from uavtrack_rl.algorithms import Algorithm, build_algorithm
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
-from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
+from uavtrack_rl.config import (RootConfig, evaluation_config, to_structured, validate_env_config,
+                                 validate_train_config)
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
 from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
@@ -57,7 +58,7 @@ class Trainer:
             keep_freed_memory()
         torch.manual_seed(self.cfg.seed)
         self.env = make_env(self.cfg, num_envs=self.cfg.num_envs, seed=self.cfg.seed)
-        self.eval_env = make_env(self.cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
+        self.eval_env = make_env(evaluation_config(self.cfg), num_envs=t.eval_episodes, seed=t.eval_seed)
         self.algo: Algorithm = build_algorithm(self.env, self.cfg.algo, t.total_frames)
         self.counters = {"frames": 0, "episodes": 0, "iterations": 0, "batches": 0}
         self.timers = dict.fromkeys(TIMERS, 0.0)
