@@ -1,6 +1,8 @@
 """Issue 8's ablation table: the paper's literal setting, then each learning fix added, for ZD-RL and VDN.
 
-Run: ``python benchmarks/ablation.py [--seeds 0 1 2] [--methods zdrl vdn] [--rows ...] [--jobs 2]``.
+Run: ``python benchmarks/ablation.py [--seeds 0 1 2] [--methods zdrl vdn] [--rows ...] [--jobs 2]``;
+``--table expected --large-eval 8192`` gives the third session's table (the expected-error reward rows,
+each run also evaluated on 8,192 fresh scenarios by ``benchmarks/large_eval.py``).
 Every cell is one training run with the default budget (``preset=quick``) on s_curve, written to
 ``outputs/ablation/<row>/<method>_s<seed>/`` (``results.json``, TensorBoard, checkpoint); a run
 whose ``results.json`` exists is read, not repeated, so the command resumes. Prints a Markdown
@@ -23,12 +25,32 @@ ROWS: list[tuple[str, list[str]]] = [
     ("+shaping", ["algo.shaping=log_crlb", "algo.shaping_scale=300"]),
     ("+updates", ["train.updates_per_batch=32"]),
 ]
+# The third session's table (``--table expected``): each row stands alone (not cumulative); every
+# row but the first two uses the expected-error reward. Evaluate with ``--large-eval 8192``.
+OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
+EXPECTED = ["env.reward.expected_samples=64", "train.updates_per_batch=64"]
+SHAPED = ["algo.shaping=expected_cost", "algo.shaping_scale=3"]
+ROWS_EXPECTED: list[tuple[str, list[str]]] = [
+    ("paper", []),
+    ("obs+updates", [*OBS, "train.updates_per_batch=64"]),
+    ("expected64+obs+updates", [*EXPECTED, *OBS]),
+    ("+expected_cost_shaping", [*EXPECTED, *OBS, *SHAPED]),
+    ("+planner_guide", [*EXPECTED, *OBS, *SHAPED, "algo.guide=planner"]),
+    ("+256_draws", ["env.reward.expected_samples=256", "train.updates_per_batch=64", *OBS, *SHAPED,
+                    "algo.guide=planner"]),
+]
+TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),
            ("reward_sum", "reward sum"))
 ROOT = Path("outputs/ablation")
 
 
-def overrides_of(row: str) -> list[str]:
+def overrides_of(row: str, table: str = "cumulative") -> list[str]:
+    if table == "expected":
+        rows = dict(ROWS_EXPECTED)
+        if row not in rows:
+            raise SystemExit(f"unknown row {row!r}; rows: {list(rows)}")
+        return rows[row]
     out: list[str] = []
     for name, extra in ROWS:
         out += extra
@@ -37,8 +59,12 @@ def overrides_of(row: str) -> list[str]:
     raise SystemExit(f"unknown row {row!r}; rows: {[r for r, _ in ROWS]}")
 
 
-def run_one(row: str, method: str, seed: int, threads: int) -> dict:
-    run_dir = ROOT / row / f"{method}_s{seed}"
+def run_dir_of(row: str, method: str, seed: int, table: str) -> Path:
+    return (ROOT if table == "cumulative" else ROOT / table) / row / f"{method}_s{seed}"
+
+
+def run_one(row: str, method: str, seed: int, threads: int, table: str = "cumulative") -> dict:
+    run_dir = run_dir_of(row, method, seed, table)
     done = run_dir / "results.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -46,7 +72,7 @@ def run_one(row: str, method: str, seed: int, threads: int) -> dict:
     from uavtrack_rl.training import Trainer
 
     cfg = compose_config([f"algo={method}", "env=s_curve", f"seed={seed}", f"train.threads={threads}",
-                          "train.progress=false", *overrides_of(row)])
+                          "train.progress=false", *overrides_of(row, table)])
     return Trainer(cfg, run_dir).train()
 
 
@@ -58,18 +84,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
-    parser.add_argument("--rows", nargs="+", default=[r for r, _ in ROWS])
+    parser.add_argument("--table", choices=list(TABLES), default="cumulative",
+                        help="cumulative: issue 8's first table; expected: the expected-error reward rows")
+    parser.add_argument("--rows", nargs="+", default=None, help="default: every row of --table")
+    parser.add_argument("--large-eval", type=int, default=0, metavar="N",
+                        help="then evaluate every run on N fresh scenarios (benchmarks/large_eval.py)")
     parser.add_argument("--jobs", type=int, default=1, help="parallel runs (joblib)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads per run (1 on a loaded machine)")
     args = parser.parse_args()
+    if args.rows is None:
+        args.rows = [r for r, _ in TABLES[args.table]]
     jobs = [(row, m, s) for row in args.rows for m in args.methods for s in args.seeds]
-    threads = args.threads
+    threads, table = args.threads, args.table
     if args.jobs > 1:
         from joblib import Parallel, delayed
 
-        results = Parallel(n_jobs=args.jobs)(delayed(run_one)(r, m, s, threads) for r, m, s in jobs)
+        results = Parallel(n_jobs=args.jobs)(delayed(run_one)(r, m, s, threads, table) for r, m, s in jobs)
     else:
-        results = [run_one(r, m, s, threads) for r, m, s in jobs]
+        results = [run_one(r, m, s, threads, table) for r, m, s in jobs]
     by_cell = {}
     for (row, method, _), res in zip(jobs, results):
         by_cell.setdefault((row, method), []).append(res)
@@ -86,6 +118,13 @@ def main() -> None:
         if name in refs:
             print(f"| reference | {name} | " + " | ".join(f"{refs[name][k]:.1f}" for k, _ in METRICS) + " |")
     print(f"({len(args.seeds)} seeds: mean (min-max); preset quick, s_curve, 128 fixed evaluation scenarios)")
+    if args.large_eval:
+        import subprocess
+        import sys
+
+        dirs = [str(run_dir_of(r, m, s, table)) for r, m, s in jobs]
+        subprocess.run([sys.executable, str(Path(__file__).with_name("large_eval.py")), *dirs,
+                        "--episodes", str(args.large_eval), "--threads", str(max(threads, 1))], check=True)
 
 
 if __name__ == "__main__":

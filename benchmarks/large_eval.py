@@ -1,0 +1,131 @@
+"""Trained runs and the references on a large fresh evaluation set, with paired intervals (issue 8).
+
+A run's own evaluation (128 scenarios in the quick preset) cannot rank policies whose mean errors
+differ by a few metres: the mean is a heavy tail, and over 12 disjoint sets of 128 scenarios
+pursuit's mean error ranges 21-48 m and the planner / pursuit ratio 0.55-1.23 (``--spread``). This
+command evaluates every run's greedy policy, random, pursuit and the planner on ``--episodes`` fresh
+scenarios (``--seed``; the same starts and noise for every policy, as the trainer's evaluation), and
+gives each policy's mean error with a 95 % bootstrap interval over scenarios and its ratio to
+pursuit's with a paired interval (the same resampled scenarios for both). Runs may differ in their
+``env.obs`` options (which change no random draw). Runs are grouped by their
+parent directory and their name without its seed suffix (``row/zdrl_s0`` -> ``row/zdrl``; one
+configuration, several seeds): the group's mean and range over seeds.
+
+Run: ``python benchmarks/large_eval.py RUN_DIR... [--episodes 8192] [--seed 777] [--spread]``.
+Prints a table, then (last line) one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+from statistics import mean
+
+import torch
+
+from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
+from uavtrack_rl.config import evaluation_config
+from uavtrack_rl.envs import make_env
+from uavtrack_rl.evaluate import load_policy_factory
+from uavtrack_rl.training.evaluation import evaluate
+from uavtrack_rl.training.runtime import keep_freed_memory
+
+
+def scenario_errors(policy, env, seed: int) -> torch.Tensor:
+    """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``)."""
+    torch.manual_seed(seed)
+    _, rollout = evaluate(policy, env, seed)
+    return rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
+
+
+def bootstrap(per_scenario: torch.Tensor, baseline: torch.Tensor | None, resamples: int = 2000,
+              level: float = 0.95) -> tuple[float, float, float]:
+    """The mean over scenarios (or its ratio to ``baseline``'s, paired) and its bootstrap interval."""
+    g = torch.Generator().manual_seed(0)
+    idx = torch.randint(len(per_scenario), (resamples, len(per_scenario)), generator=g)
+    stat = per_scenario[idx].mean(-1)
+    point = per_scenario.mean()
+    if baseline is not None:
+        stat, point = stat / baseline[idx].mean(-1), point / baseline.mean()
+    lo, hi = torch.quantile(stat, torch.tensor([(1 - level) / 2, (1 + level) / 2], dtype=stat.dtype))
+    return point.item(), lo.item(), hi.item()
+
+
+def group_of(run: str) -> str:
+    """``a/b/row/zdrl_s0`` -> ``row/zdrl``; ``a/config/s0`` -> ``config``: one configuration's seeds."""
+    path = Path(run)
+    method = re.sub(r"_?s\d+$", "", path.name)
+    return f"{path.parent.name}/{method}" if method else path.parent.name
+
+
+def spread_of_small_sets(cfg, sets: int = 12, size: int = 128) -> None:
+    """Pursuit's and the planner's mean error on ``sets`` disjoint sets of ``size`` scenarios."""
+    rows = []
+    for k in range(sets):
+        env = make_env(cfg, num_envs=size, seed=1000 + k)
+        p = scenario_errors(PursuitPolicy(env), env, 1000 + k).mean().item()
+        q = scenario_errors(PlannerPolicy(env, passes=cfg.algo.passes), env, 1000 + k).mean().item()
+        rows.append((p, q, q / p))
+    print(f"{sets} sets of {size} scenarios: pursuit {min(r[0] for r in rows):.1f}-{max(r[0] for r in rows):.1f} m, "
+          f"planner {min(r[1] for r in rows):.1f}-{max(r[1] for r in rows):.1f} m, planner / pursuit "
+          f"{min(r[2] for r in rows):.2f}-{max(r[2] for r in rows):.2f} (mean {mean(r[2] for r in rows):.2f})")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", help="run directories (each holding checkpoint.pt)")
+    parser.add_argument("--episodes", type=int, default=8192)
+    parser.add_argument("--seed", type=int, default=777)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--spread", action="store_true", help="also the references on 12 sets of 128 scenarios")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    keep_freed_memory()
+    first_cfg, _ = load_policy_factory(args.runs[0])
+    cfg = evaluation_config(first_cfg)
+    env = make_env(cfg, num_envs=args.episodes, seed=args.seed)
+    if args.spread:
+        spread_of_small_sets(cfg)
+    refs = {"random": RandomPolicy(env), "pursuit": PursuitPolicy(env),
+            "planner": PlannerPolicy(env, passes=cfg.algo.passes)}
+    errors = {name: scenario_errors(policy, env, args.seed) for name, policy in refs.items()}
+    pursuit = errors["pursuit"]
+    result: dict = {"episodes": args.episodes, "seed": args.seed, "policies": {}}
+    print(f"{args.episodes} scenarios (seed {args.seed}); mean error (m) [95 % interval], ratio to pursuit [paired]")
+
+    def report(name: str, per_scenario: torch.Tensor) -> float:
+        m, lo, hi = bootstrap(per_scenario, None)
+        r, rlo, rhi = bootstrap(per_scenario, pursuit)
+        result["policies"][name] = {"error_m": m, "ci": [lo, hi], "over_pursuit": r, "over_pursuit_ci": [rlo, rhi]}
+        print(f"{name:48s} {m:6.2f} [{lo:6.2f}, {hi:6.2f}]   {r:5.3f} [{rlo:5.3f}, {rhi:5.3f}]", flush=True)
+        return m
+
+    for name, per_scenario in errors.items():
+        report(name, per_scenario)
+    groups: dict[str, list[float]] = defaultdict(list)
+    envs = {repr(cfg.env.obs): env}  # the observation options change no draw: the same scenarios and noise
+    for run in args.runs:
+        run_cfg, policy_for = load_policy_factory(run)
+        run_cfg = evaluation_config(run_cfg)
+        if replace(run_cfg.env, obs=cfg.env.obs) != cfg.env or run_cfg.channel != cfg.channel:
+            raise SystemExit(f"{run}: its scenario differs from {args.runs[0]}'s (beyond env.obs); "
+                             "evaluate them separately")
+        key = repr(run_cfg.env.obs)
+        if key not in envs:
+            envs[key] = make_env(run_cfg, num_envs=args.episodes, seed=args.seed)
+        run_env = envs[key]
+        groups[group_of(run)].append(report(run, scenario_errors(policy_for(run_env), run_env, args.seed)))
+    for group, values in groups.items():
+        line = f"{group}: mean over {len(values)} seeds {mean(values):.2f} m ({min(values):.2f}-{max(values):.2f})"
+        line += f", {mean(values) / pursuit.mean().item():.3f} x pursuit"
+        result.setdefault("groups", {})[group] = {"mean": mean(values), "min": min(values), "max": max(values)}
+        print(line)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
