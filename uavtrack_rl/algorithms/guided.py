@@ -12,7 +12,6 @@ learned greedy policy alone. ``algo.guide=none`` (the default) is the paper's pr
 
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
