@@ -27,18 +27,21 @@ from statistics import mean
 
 import torch
 
-from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
-from uavtrack_rl.config import evaluation_config
+from uavtrack_rl.algorithms import build_algorithm
+from uavtrack_rl.config import AlgoConfig, evaluation_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.evaluate import load_policy_factory
 from uavtrack_rl.training.evaluation import evaluate
 from uavtrack_rl.training.runtime import keep_freed_memory
+from uavtrack_rl.training.sweep import reference_names
 
 
 def scenario_errors(policy, env, seed: int) -> torch.Tensor:
-    """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``)."""
-    torch.manual_seed(seed)
-    _, rollout = evaluate(policy, env, seed)
+    """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``;
+    torch's global generator too, for the random policy, as the trainer runs its references)."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        _, rollout = evaluate(policy, env, seed)
     return rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
 
 
@@ -62,13 +65,18 @@ def group_of(run: str) -> str:
     return f"{path.parent.name}/{method}" if method else path.parent.name
 
 
+def reference(name: str, env):
+    """A reference policy as the trainer's and the evaluation command's references are built."""
+    return build_algorithm(env, AlgoConfig(name=name), 0).policy
+
+
 def spread_of_small_sets(cfg, sets: int = 12, size: int = 128) -> None:
     """Pursuit's and the planner's mean error on ``sets`` disjoint sets of ``size`` scenarios."""
     rows = []
     for k in range(sets):
         env = make_env(cfg, num_envs=size, seed=1000 + k)
-        p = scenario_errors(PursuitPolicy(env), env, 1000 + k).mean().item()
-        q = scenario_errors(PlannerPolicy(env, passes=cfg.algo.passes), env, 1000 + k).mean().item()
+        p = scenario_errors(reference("pursuit", env), env, 1000 + k).mean().item()
+        q = scenario_errors(reference("planner", env), env, 1000 + k).mean().item()
         rows.append((p, q, q / p))
     print(f"{sets} sets of {size} scenarios: pursuit {min(r[0] for r in rows):.1f}-{max(r[0] for r in rows):.1f} m, "
           f"planner {min(r[1] for r in rows):.1f}-{max(r[1] for r in rows):.1f} m, planner / pursuit "
@@ -90,9 +98,7 @@ def main() -> None:
     env = make_env(cfg, num_envs=args.episodes, seed=args.seed)
     if args.spread:
         spread_of_small_sets(cfg)
-    refs = {"random": RandomPolicy(env), "pursuit": PursuitPolicy(env),
-            "planner": PlannerPolicy(env, passes=cfg.algo.passes)}
-    errors = {name: scenario_errors(policy, env, args.seed) for name, policy in refs.items()}
+    errors = {name: scenario_errors(reference(name, env), env, args.seed) for name in reference_names()}
     pursuit = errors["pursuit"]
     result: dict = {"episodes": args.episodes, "seed": args.seed, "policies": {}}
     print(f"{args.episodes} scenarios (seed {args.seed}); mean error (m) [95 % interval], ratio to pursuit [paired]")

@@ -251,6 +251,7 @@ class ChannelConfig:
 
 
 ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran", "mappo", "ippo", "pursuit", "random", "planner")
+OFF_POLICY_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran")  # replay-buffer learners (training/loops.py)
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
@@ -495,9 +496,9 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.name in ALGORITHM_NAMES, "algo.name", a.name, f"must be one of {list(ALGORITHM_NAMES)}")
     _check(0 <= a.gamma < 1, "algo.gamma", a.gamma, "must lie in [0, 1)")
     _check(a.n_steps >= 1, "algo.n_steps", a.n_steps, "must be >= 1 (1 = one-step targets)")
-    _check(a.n_steps == 1 or a.name not in ("mappo", "ippo", "pursuit", "random", "planner"), "algo.n_steps",
-           a.n_steps, f"must be 1 for algo.name={a.name!r}: n-step targets are for the off-policy methods "
-           "(zdrl, vdn, qmix, idqn, qtran; MAPPO and IPPO use GAE, gae_lambda)")
+    _check(a.n_steps == 1 or a.name in OFF_POLICY_NAMES, "algo.n_steps", a.n_steps,
+           f"must be 1 for algo.name={a.name!r}: n-step targets are for the off-policy methods "
+           f"({', '.join(OFF_POLICY_NAMES)}; MAPPO and IPPO use GAE, gae_lambda)")
     _check(a.lr > 0, "algo.lr", a.lr, "must be > 0")
     _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
            (a.hidden_layers, a.hidden_units), "must both be >= 1")

@@ -417,8 +417,8 @@ class UAVTrackingEnv(EnvBase):
                 distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
                 min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
             # Slot 0 is sensed at full power so the BS has a first estimate (SPEC 6.4 fallback).
-            meas = self._measure(pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None,
-                                 _distance(pos, path[:, :1]))
+            full_power, distance = self._power_levels[-1].expand(idx.numel()), _distance(pos, path[:, :1])
+            meas = self._measure(pos, path[:, 0], full_power, None, distance)
             # Out-of-place writes: tensors handed out by earlier steps must not change.
             self._target_path = _put(self._target_path, idx, path)
             self._uav_pos = _put(self._uav_pos, idx, pos)
@@ -428,7 +428,7 @@ class UAVTrackingEnv(EnvBase):
             self._range_sums = _put(self._range_sums, idx, meas.range_sums)
             if cfg.reward.expected_samples:
                 self._expected_cost_full = _put(self._expected_cost_full, idx, self._expected_error(
-                    pos, path[:, 0], self._power_levels[-1].expand(idx.numel()), None, _distance(pos, path[:, :1])))
+                    pos, path[:, 0], full_power, None, distance))
             self._last = meas if self._last is None else Measurement(
                 *[_put(old, idx, new) for old, new in zip(self._last, meas)])
         target = self._current_target()

@@ -241,12 +241,12 @@ class QuantileAgentNet(nn.Module):
         """
         params = self.mlp.params if params is None else params
         hidden, batch_shape = self.hidden(observation, params)
-        return self._to_batch_major(self._means(hidden, params), batch_shape)
+        return self._to_batch_major(self._means(hidden, *self._head(params)), batch_shape)
 
-    def _means(self, hidden: torch.Tensor, params: TensorDictBase) -> torch.Tensor:
-        """``(A, B', H)`` -> ``M`` ``(A, B', U)``."""
-        weight, bias = self.linear_head(params)
-        return torch.baddbmm(bias.unsqueeze(1), hidden, weight.transpose(1, 2))
+    @staticmethod
+    def _means(hidden: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """``(A, B', H)`` and the head (:meth:`_head`) -> ``M`` ``(A, B', U)``."""
+        return torch.baddbmm(bias.mean(-1).unsqueeze(1), hidden, weight.mean(-2).transpose(1, 2))
 
     def greedy_quantiles(
         self,
@@ -266,12 +266,12 @@ class QuantileAgentNet(nn.Module):
         """
         params = self.mlp.params if params is None else params
         hidden, batch_shape = self.hidden(observation, params)
-        means = self._means(hidden, params)  # (A, B', U)
+        weight, bias = self._head(params)  # formed once: the means and the gather share it
+        means = self._means(hidden, weight, bias)  # (A, B', U)
         if action_mask is not None:
             mask = self._to_agent_major(action_mask, 1)
             means = torch.where(mask, means, torch.finfo(means.dtype).min)
         action = means.max(-1).indices  # (A, B'): argmax (first maximum), faster on CPU
-        weight, bias = self._head(params)
         quantiles = _GatheredHead.apply(hidden, weight, bias, action)
         return (
             self._to_batch_major(action, batch_shape),
