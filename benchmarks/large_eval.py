@@ -11,7 +11,9 @@ pursuit's with a paired interval (the same resampled scenarios for both). Runs m
 parent directory and their name without its seed suffix (``row/zdrl_s0`` -> ``row/zdrl``; one
 configuration, several seeds): the group's mean and range over seeds.
 
-Run: ``python benchmarks/large_eval.py RUN_DIR... [--episodes 8192] [--seed 777] [--spread]``.
+``--agreement`` adds each run's share of UAV decisions that equal the planner's in the states its
+own greedy policy visits (``algo.teacher=planner``'s imitation, or any run's). Run:
+``python benchmarks/large_eval.py RUN_DIR... [--episodes 8192] [--seed 777] [--spread] [--agreement]``.
 Prints a table, then (last line) one JSON object.
 """
 
@@ -36,13 +38,21 @@ from uavtrack_rl.training.runtime import keep_freed_memory
 from uavtrack_rl.training.sweep import reference_names
 
 
-def scenario_errors(policy, env, seed: int) -> torch.Tensor:
+def scenario_errors(policy, env, seed: int, agreement: bool = False):
     """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``;
-    torch's global generator too, for the random policy, as the trainer runs its references)."""
+    torch's global generator too, for the random policy, as the trainer runs its references).
+    ``agreement``: also ``(A,)`` the share of each UAV's decisions that equal the planner's in the
+    same state (the planner asked on every state the policy visited)."""
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         _, rollout = evaluate(policy, env, seed)
-    return rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
+    errors = rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
+    if not agreement:
+        return errors
+    planner, action = reference("planner", env), ("agents", "action")
+    same = [(planner(rollout[:, t].clone(False)).get(action) == rollout[:, t].get(action)).double().mean(0)
+            for t in range(rollout.shape[1])]
+    return errors, torch.stack(same).mean(0)
 
 
 def bootstrap(per_scenario: torch.Tensor, baseline: torch.Tensor | None, resamples: int = 2000,
@@ -90,6 +100,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=777)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--spread", action="store_true", help="also the references on 12 sets of 128 scenarios")
+    parser.add_argument("--agreement", action="store_true",
+                        help="also each run's share of UAV decisions equal to the planner's on its own states")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     keep_freed_memory()
@@ -124,7 +136,12 @@ def main() -> None:
         if key not in envs:
             envs[key] = make_env(run_cfg, num_envs=args.episodes, seed=args.seed)
         run_env = envs[key]
-        groups[group_of(run)].append(report(run, scenario_errors(policy_for(run_env), run_env, args.seed)))
+        out = scenario_errors(policy_for(run_env), run_env, args.seed, agreement=args.agreement)
+        groups[group_of(run)].append(report(run, out[0] if args.agreement else out))
+        if args.agreement:
+            result["policies"][run]["planner_agreement"] = out[1].tolist()
+            print(f"{'':48s} planner's decisions taken: active {out[1][0]:.3f}, passive "
+                  f"{out[1][1:].mean():.3f} (chance about {1 / run_env.n_moves:.3f})", flush=True)
     for group, values in groups.items():
         line = f"{group}: mean over {len(values)} seeds {mean(values):.2f} m ({min(values):.2f}-{max(values):.2f})"
         line += f", {mean(values) / pursuit.mean().item():.3f} x pursuit"

@@ -272,6 +272,11 @@ class AlgoConfig:
     dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
     guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
     guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
+    # [D] extension (off-policy): none | planner | pursuit labels every collected state with its action, and a
+    # large-margin loss (DQfD, Hester et al. 2018) on the per-UAV values pulls the greedy action toward it
+    teacher: str = "none"
+    teacher_weight: float = 1.0  # lambda of the margin loss beside the method's own loss (algo.teacher != none)
+    teacher_margin: float = 10.0  # l(a_E, a) for a != a_E, in (scaled) reward units
     n_quantiles: int = 8  # ZD-RL's N (Fig. 9 sweeps it)
     tau_grid: str = "paper"  # [D] paper (i/N) | midpoint ((2i-1)/2N)
     huber_eta: float = 1.0  # [D]
@@ -505,6 +510,12 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.n_quantiles >= 1, "algo.n_quantiles", a.n_quantiles, "must be >= 1")
     _check(a.guide in GUIDES, "algo.guide", a.guide, f"must be one of {list(GUIDES)}")
     _check(0.0 <= a.guide_fraction <= 1.0, "algo.guide_fraction", a.guide_fraction, "must lie in [0, 1]")
+    _check(a.teacher in GUIDES, "algo.teacher", a.teacher, f"must be one of {list(GUIDES)}")
+    _check(a.teacher == "none" or a.name in OFF_POLICY_NAMES, "algo.teacher", a.teacher,
+           f"must be none for algo.name={a.name!r}: the margin loss is for the value-based replay learners "
+           f"({', '.join(OFF_POLICY_NAMES)})")
+    _check(a.teacher_weight >= 0, "algo.teacher_weight", a.teacher_weight, "must be >= 0")
+    _check(a.teacher_margin >= 0, "algo.teacher_margin", a.teacher_margin, "must be >= 0")
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
     _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
     _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")

@@ -20,14 +20,14 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
 
-from uavtrack_rl.algorithms.guided import GuidedExploration
+from uavtrack_rl.algorithms.guided import GuidedExploration, TeacherLabels
 from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
 from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_q_value_policy,
                                   make_qtran_networks, make_zd_mixer_module, make_zdrl_actor)
-from uavtrack_rl.objectives import QTranLoss, ZDRLLoss
+from uavtrack_rl.objectives import QTranLoss, TeacherMarginLoss, ZDRLLoss
 
 GROUP = "agents"
 OBS = (GROUP, "observation")
@@ -82,12 +82,28 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
     return value_policy, policy, explore_policy, explore_policy[-1]
 
 
+def _reference(env: UAVTrackingEnv, cfg: AlgoConfig, name: str):
+    """``planner`` (estimate-based, ``algo.passes``) or ``pursuit``, as ``algo.guide`` / ``algo.teacher`` name it."""
+    return PlannerPolicy(env, oracle=False, passes=cfg.passes) if name == "planner" else PursuitPolicy(env)
+
+
 def _guided(env: UAVTrackingEnv, cfg: AlgoConfig, explore_policy):
-    """``algo.guide``: the exploration policy with a share of the scenarios flown by a reference."""
+    """``algo.guide``: the exploration policy with a share of the scenarios flown by a reference
+    (the teacher's labels when ``algo.teacher`` names the same one: it is not asked twice)."""
     if cfg.guide == "none":
         return explore_policy
-    guide = PlannerPolicy(env, oracle=False, passes=cfg.passes) if cfg.guide == "planner" else PursuitPolicy(env)
+    guide = None if cfg.teacher == cfg.guide else _reference(env, cfg, cfg.guide)
     return GuidedExploration(explore_policy, guide, env.num_envs, round(cfg.guide_fraction * env.num_envs))
+
+
+def _with_teacher(env: UAVTrackingEnv, cfg: AlgoConfig, algo: Algorithm) -> Algorithm:
+    """``algo.teacher``: label every collected state with the reference's action and add the
+    large-margin loss (:class:`~uavtrack_rl.objectives.TeacherMarginLoss`); targets stay the method's."""
+    if cfg.teacher == "none" or algo.loss is None or algo.on_policy:
+        return algo
+    algo.exploration_policy = TeacherLabels(algo.exploration_policy, _reference(env, cfg, cfg.teacher))
+    algo.loss = TeacherMarginLoss(algo.loss, cfg.teacher_weight, cfg.teacher_margin)
+    return algo
 
 
 def _updater(loss: LossModule, cfg: AlgoConfig) -> tuple[TargetNetUpdater, bool]:
@@ -220,7 +236,7 @@ def build_algorithm(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> 
     """The registry entry for ``cfg.name`` built on ``env`` (its specs size the networks)."""
     if cfg.name not in ALGORITHMS:
         raise ValueError(f"invalid config value algo.name={cfg.name!r}: must be one of {sorted(ALGORITHMS)}")
-    return ALGORITHMS[cfg.name](env, cfg, total_frames)
+    return _with_teacher(env, cfg, ALGORITHMS[cfg.name](env, cfg, total_frames))
 
 
 __all__ = ["Algorithm", "ALGORITHMS", "build_algorithm"]

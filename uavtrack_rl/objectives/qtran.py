@@ -246,6 +246,11 @@ class QTranLoss(LossModule):
             self.local_value_network(td)
         return td.get(self.tensor_keys.action_value)
 
+    def online_action_values(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The online utilities ``Q_m(o_m, .)`` ``(*B, A, U)`` (what the agents act on; e.g. for
+        :class:`TeacherMarginLoss`)."""
+        return self._utilities(tensordict, target=False)
+
     def _joint_value(self, source: TensorDictBase, action: torch.Tensor, *, target: bool) -> torch.Tensor:
         """``Q_jt(s, action)`` ``(*B, 1)`` from the online or target joint network; ``source`` is not written."""
         keys = self.tensor_keys

@@ -387,6 +387,17 @@ class ZDRLLoss(LossModule):
             action_value = torch.where(action_mask, action_value, torch.finfo(action_value.dtype).min)
         return action_value.max(-1).indices  # = argmax (first maximum), faster on CPU
 
+    def online_action_values(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``M_m(o_m, a)`` ``(*B, A, U)``: the online quantile means of every action (with gradients;
+        unmasked), as the greedy policy ranks them (e.g. for :class:`TeacherMarginLoss`)."""
+        if self._quantile_head is not None:
+            net, observation_key, params_key = self._quantile_head
+            return net.action_means(tensordict.get(observation_key), self.local_value_network_params.get(params_key))
+        td = tensordict.clone(False)
+        with self.local_value_network_params.to_module(self.local_value_network, preserve_module_state=False):
+            self.local_value_network(td)
+        return td.get(self.tensor_keys.action_quantiles).mean(-1)
+
     def _agent_quantiles_fast(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Chosen quantiles ``Z_m(o, a)`` and target ``Z_m^-(o', a')``, both ``(*B, A, N)``.
 

@@ -34,8 +34,10 @@ REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
 # TorchRL's key for the slots between a transition's observation and its "next" one: its value
 # estimators (VDN, QMIX, IDQN) and this project's losses (ZD-RL, QTRAN) discount by gamma ** it.
 STEPS_KEY = "steps_to_next_obs"
-# Buffer keys only some configurations have (n-step transitions; env.reward.expected_samples).
-OPTIONAL_BUFFER_KEYS = [STEPS_KEY, "expected_cost_full_power_m", ("next", "expected_cost_full_power_m")]
+# Buffer keys only some configurations have (n-step transitions; env.reward.expected_samples;
+# algo.teacher).
+OPTIONAL_BUFFER_KEYS = [STEPS_KEY, "expected_cost_full_power_m", ("next", "expected_cost_full_power_m"),
+                        ("agents", "teacher_action")]
 # algo.shaping: the info key whose transform is -Phi(s) / kappa (Phi the potential)
 _POTENTIALS = {"log_crlb": ("crlb_full_power_m", torch.log),
                "expected_cost": ("expected_cost_full_power_m", lambda cost: cost)}

@@ -1,0 +1,121 @@
+"""algo.teacher (issue 8): a reference policy labels every collected state, and DQfD's large-margin
+loss on the per-UAV values pulls the greedy action toward the label; the method's own loss, its
+targets, the reward and the evaluation are unchanged."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.collectors import Collector
+
+from uavtrack_rl.algorithms import build_algorithm
+from uavtrack_rl.algorithms.guided import TEACHER_ACTION
+from uavtrack_rl.algorithms.scripted import PlannerPolicy
+from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
+from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.objectives import TeacherMarginLoss, large_margin_loss
+from uavtrack_rl.training.loops import OffPolicyLoop
+
+OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
+
+
+def test_large_margin_loss_is_dqfds_supervised_term():
+    values = torch.tensor([[[1.0, 5.0, 2.0, 9.0]], [[20.0, 5.0, 2.0, 0.0]]])  # (B=2, A=1, U=4)
+    mask = torch.tensor([[[True, True, True, False]], [[True, True, True, True]]])
+    teacher = torch.tensor([[0], [0]])
+    # row 0: masked action 3 (value 9) does not count: max(1 + 0, 5 + 3, 2 + 3) - 1 = 7
+    # row 1: the teacher's action leads every other by more than the margin: 0
+    assert large_margin_loss(values, teacher, mask, margin=3.0).item() == pytest.approx(7.0 / 2)
+    assert large_margin_loss(values, teacher, None, margin=3.0).item() == pytest.approx((12.0 - 1.0) / 2)
+    # a row whose teacher action is masked is left out of the mean (never pulled toward a masked action)
+    bad = torch.tensor([[3], [0]])
+    assert large_margin_loss(values, bad, mask, margin=3.0).item() == pytest.approx(0.0)
+    # zero margin: max_a Q(a) - Q(a_E) >= 0, zero exactly where the teacher's action is greedy
+    assert large_margin_loss(values, torch.tensor([[1], [0]]), mask, margin=0.0).item() == 0.0
+
+
+def test_minimising_the_margin_loss_makes_the_teachers_action_greedy_by_the_margin():
+    torch.manual_seed(0)
+    values = torch.randn(64, 5, 25, requires_grad=True)
+    mask = torch.rand(64, 5, 25) > 0.3
+    teacher = torch.where(mask, torch.rand(64, 5, 25), -1.0).argmax(-1)  # an allowed action per row
+    opt = torch.optim.SGD([values], lr=0.05 * 64 * 5)  # the mean's gradient is 1 / rows per entry
+    for _ in range(300):
+        opt.zero_grad()
+        large_margin_loss(values, teacher, mask, margin=1.0).backward()
+        opt.step()
+    assert large_margin_loss(values, teacher, mask, margin=1.0).item() == 0.0
+    masked = torch.where(mask, values.detach(), -torch.inf)
+    assert torch.equal(masked.argmax(-1), teacher)
+
+
+def _algorithm(overrides, envs=16):
+    cfg = to_structured(compose_config(["env=s_curve", f"num_envs={envs}", *overrides]))
+    env = make_env(cfg, num_envs=envs, seed=0)
+    return cfg, env, build_algorithm(env, cfg.algo, 10_000)
+
+
+def _collect(env, policy, frames):
+    collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
+                          auto_register_policy_transforms=False)
+    data = next(iter(collector))
+    collector.shutdown()
+    return data
+
+
+@pytest.mark.parametrize("guide", ["none", "planner"])
+def test_every_collected_state_carries_the_planners_action(guide):
+    torch.manual_seed(0)
+    cfg, env, algo = _algorithm(["algo=zdrl", "algo.teacher=planner", f"algo.guide={guide}",
+                                 "algo.guide_fraction=0.25", *OBS])
+    data = _collect(env, algo.exploration_policy, 16 * 12)  # (E=16, T=12)
+    labels = data.get(TEACHER_ACTION)
+    assert labels.shape == data.get(("agents", "action")).shape
+    planner = PlannerPolicy(env, passes=cfg.algo.passes)
+    for t in range(data.shape[1]):  # the planner again on each stored state: the same actions
+        again = planner(data[:, t].clone(False)).get(("agents", "action"))
+        assert torch.equal(labels[:, t], again)
+    taken = data.get(("agents", "action"))
+    if guide == "planner":  # the guided scenarios flew the labels, the others their epsilon-greedy policy
+        assert torch.equal(taken[:4], labels[:4])
+    assert not torch.equal(taken[4:], labels[4:])
+
+
+@pytest.mark.parametrize("method", ["zdrl", "vdn", "qmix", "idqn", "qtran"])
+def test_the_loss_adds_the_margin_term_to_the_methods_own_loss(method):
+    torch.manual_seed(0)
+    cfg, env, algo = _algorithm([f"algo={method}", "algo.teacher=planner", "algo.teacher_weight=2.5",
+                                 "algo.teacher_margin=4", *OBS])
+    assert isinstance(algo.loss, TeacherMarginLoss)
+    loop = OffPolicyLoop(algo, torch.optim.Adam(algo.loss.parameters()), cfg, {"iterations": 0},
+                         torch.device("cpu"))
+    data = _collect(env, algo.exploration_policy, 16 * 8)
+    loop._store(data)
+    batch = loop.buffer.sample(64)
+    if algo.prepare_batch is not None:
+        batch = algo.prepare_batch(batch)
+    torch.manual_seed(1)
+    out = algo.loss(batch.clone())
+    torch.manual_seed(1)
+    own = algo.loss.base(batch.clone())
+    own_total = own["loss"] if "loss" in own.keys() else sum(v for k, v in own.items() if k.startswith("loss_"))
+    values = algo.loss._action_values(batch)
+    expected = 2.5 * large_margin_loss(values, batch.get(TEACHER_ACTION), batch.get(("agents", "action_mask")), 4.0)
+    torch.testing.assert_close(out["loss_teacher"], expected.detach())
+    torch.testing.assert_close(out["loss"].detach(), own_total.detach() + expected.detach())
+    # the values it ranks are the ones the greedy policy acts on
+    greedy = algo.policy(batch.clone()).get(("agents", "action"))
+    masked = torch.where(batch.get(("agents", "action_mask")), values.detach(), -torch.inf)
+    assert torch.equal(masked.argmax(-1), greedy)
+    out["loss"].backward()  # gradients reach the online value network
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in algo.loss.base.parameters())
+
+
+def test_config_refuses_what_it_cannot_do():
+    base = ["env=s_curve"]
+    for extra, key in ((["algo=mappo", "algo.teacher=planner"], "algo.teacher"),
+                       (["algo=zdrl", "algo.teacher=oracle"], "algo.teacher"),
+                       (["algo=zdrl", "algo.teacher=planner", "algo.teacher_weight=-1"], "algo.teacher_weight"),
+                       (["algo=zdrl", "algo.teacher=planner", "algo.teacher_margin=-0.5"], "algo.teacher_margin")):
+        with pytest.raises(ConfigError, match=key):
+            validate_train_config(to_structured(compose_config(base + extra)))
