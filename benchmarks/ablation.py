@@ -2,7 +2,8 @@
 
 Run: ``python benchmarks/ablation.py [--seeds 0 1 2] [--methods zdrl vdn] [--rows ...] [--jobs 2]``;
 ``--table expected --large-eval 8192`` gives the third session's table (the expected-error reward rows,
-each run also evaluated on 8,192 fresh scenarios by ``benchmarks/large_eval.py``).
+each run also evaluated on 8,192 fresh scenarios by ``benchmarks/large_eval.py``); ``--table teacher
+--large-eval 8192 --agreement`` the fourth session's (``algo.teacher=planner``).
 Every cell is one training run with the default budget (``preset=quick``) on s_curve, written to
 ``outputs/ablation/<row>/<method>_s<seed>/`` (``results.json``, TensorBoard, checkpoint); a run
 whose ``results.json`` exists is read, not repeated, so the command resumes. Prints a Markdown
@@ -39,15 +40,26 @@ ROWS_EXPECTED: list[tuple[str, list[str]]] = [
     ("+256_draws", ["env.reward.expected_samples=256", "train.updates_per_batch=64", *OBS, *SHAPED,
                     "algo.guide=planner"]),
 ]
-TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED}
+# The fourth session's table (``--table teacher``): the planner labels every collected state and
+# DQfD's large-margin loss pulls each UAV's greedy action toward its label (algo.teacher); each row
+# stands alone, with the body-frame observation (the planner's decision needs the estimate and the
+# teammates). Evaluate with ``--large-eval 8192 --agreement``.
+TEACHER = ["algo.teacher=planner", *OBS]
+ROWS_TEACHER: list[tuple[str, list[str]]] = [
+    ("paper", []),
+    ("obs", OBS),
+    ("teacher", TEACHER),
+    ("teacher_w10_u32", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32"]),
+]
+TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),
            ("reward_sum", "reward sum"))
 ROOT = Path("outputs/ablation")
 
 
 def overrides_of(row: str, table: str = "cumulative") -> list[str]:
-    if table == "expected":
-        rows = dict(ROWS_EXPECTED)
+    if table != "cumulative":
+        rows = dict(TABLES[table])
         if row not in rows:
             raise SystemExit(f"unknown row {row!r}; rows: {list(rows)}")
         return rows[row]
@@ -85,10 +97,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
     parser.add_argument("--table", choices=list(TABLES), default="cumulative",
-                        help="cumulative: issue 8's first table; expected: the expected-error reward rows")
+                        help="cumulative: issue 8's first table; expected: the expected-error reward rows; "
+                             "teacher: the planner-labelled large-margin rows")
     parser.add_argument("--rows", nargs="+", default=None, help="default: every row of --table")
     parser.add_argument("--large-eval", type=int, default=0, metavar="N",
                         help="then evaluate every run on N fresh scenarios (benchmarks/large_eval.py)")
+    parser.add_argument("--agreement", action="store_true", help="with --large-eval: the planner agreement too")
     parser.add_argument("--jobs", type=int, default=1, help="parallel runs (joblib)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads per run (1 on a loaded machine)")
     args = parser.parse_args()
@@ -124,7 +138,8 @@ def main() -> None:
 
         dirs = [str(run_dir_of(r, m, s, table)) for r, m, s in jobs]
         subprocess.run([sys.executable, str(Path(__file__).with_name("large_eval.py")), *dirs,
-                        "--episodes", str(args.large_eval), "--threads", str(max(threads, 1))], check=True)
+                        "--episodes", str(args.large_eval), "--threads", str(max(threads, 1)),
+                        *(["--agreement"] if args.agreement else [])], check=True)
 
 
 if __name__ == "__main__":

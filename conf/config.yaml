@@ -8,6 +8,7 @@ defaults:
   - channel: paper
   - algo: zdrl
   - preset: quick
+  - recipe: null   # optional learning recipe beyond the paper (conf/recipe/)
 
 seed: 0
 device: cpu
