@@ -87,6 +87,11 @@ def test_planner_step_is_the_exact_minimiser_of_its_cost():
     cost = policy.cost(geometry, td["estimate"])  # (E, U), the reference (non-incremental) form
     torch.testing.assert_close(cost[rows, choice[:, -1]], cost.min(-1).values)
     assert (cost.min(-1).values >= env.cfg.reward.violation_penalty).any()  # some scenarios pay penalties
+    # return_costs: the same moves, and the last UAV's candidate costs are the reference form's
+    same, costs = policy.plan(td, return_costs=True)
+    assert torch.equal(same, choice) and costs.shape == (e, a, u)
+    torch.testing.assert_close(costs[:, -1].to(cost.dtype), cost)
+    assert torch.equal(costs.argmin(-1), choice)  # every UAV's pick is its cheapest at its turn
 
 
 def test_planner_beats_pursuit_on_crlb_and_oracle_is_no_worse():

@@ -182,11 +182,13 @@ class PlannerPolicy:
         return self.crlb(geometry, d, target) + self.penalty * violations
 
     # ---------------------------------------------------------------- policy
-    def plan(self, td: TensorDictBase) -> Tensor:
+    def plan(self, td: TensorDictBase, return_costs: bool = False) -> Tensor | tuple[Tensor, Tensor]:
         """``(E, A)`` chosen move indices (in ``[0, U)``) by coordinate descent on :meth:`cost`.
 
         When UAV m picks, only the distances involving m change: its U candidates' distances to
         the target and to the other UAVs' current picks are computed, the rest is counted once.
+        ``return_costs``: also ``(E, A, U)`` the last sweep's cost of each UAV's candidate moves
+        given the others' picks at its turn (``inf`` where masked).
         """
         obs = td.get(("agents", "observation"))
         position = obs[..., :3] / self.scale  # (E, A, 3)
@@ -207,6 +209,7 @@ class PlannerPolicy:
         plan = cand_pos.gather(2, choice.view(e, a, 1, 1).expand(e, a, 1, 3)).squeeze(2)  # (E, A, 3)
         plan_d = cand_d.gather(2, choice.unsqueeze(-1)).squeeze(-1)  # (E, A)
         eye = torch.eye(a, dtype=torch.bool, device=mask.device)
+        costs: list[Tensor] = [None] * a  # the last sweep's (E, U) per UAV
         for _ in range(self.passes):
             for m in range(a):
                 # violations not involving m: the others' target distances and their pairs (6e-6f)
@@ -222,11 +225,13 @@ class PlannerPolicy:
                 distance = plan_d.unsqueeze(1).expand(e, u, a).clone()  # (E, U, A)
                 distance[:, :, m] = cand_d[:, m]
                 cost = self.crlb(geometry, distance, target) + self.penalty * (fixed.unsqueeze(-1) + mine)
-                best = torch.where(allowed[:, m], cost, math.inf).argmin(-1)  # (E,), the first of equal costs
+                cost = torch.where(allowed[:, m], cost, math.inf)
+                best = cost.argmin(-1)  # (E,), the first of equal costs
+                costs[m] = cost
                 choice[:, m] = best
                 plan[:, m] = cand_pos[rows, m, best]
                 plan_d[:, m] = cand_d[rows, m, best]
-        return choice
+        return (choice, torch.stack(costs, 1)) if return_costs else choice
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         action = self.plan(td)

@@ -1,0 +1,147 @@
+"""How well can a per-UAV network copy the planner, and how far does the copy fly? (issue 8)
+
+``algo.teacher=planner`` trains a learner toward the planner's moves. This measures the ceiling of
+that route without any RL: the planner flies ``--envs`` scenarios for ``--slots`` slots (a share
+``--explore`` of the UAV decisions replaced by random allowed actions, so the states are not only
+the planner's), every visited state is labelled with the planner's moves, and five separate MLPs
+(one per UAV, ``--width`` x 2 hidden ReLU layers, the learners' own observation: the estimate and
+teammates in the body frame) are fitted by cross-entropy for ``--steps`` Adam steps:
+
+- ``--target hard``: to the planner's chosen move;
+- ``--target soft``: to ``softmax(-(cost - min cost) / --temperature)`` over the UAV's allowed moves,
+  the planner's own cost of each candidate (CRLB + penalty, m) in its last coordinate-descent sweep,
+  so near-equivalent moves share the label and the costly ones are marked.
+
+Prints the held-out share of decisions equal to the planner's, then the copy's greedy policy
+(active UAV at full power, as the planner) beside pursuit and the planner on ``--eval-episodes``
+fresh scenarios (seed 777, as ``large_eval.py``). Run:
+``python benchmarks/imitation_ceiling.py [--width 64] [--steps 3000] [--target hard|soft]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from torch import nn
+
+from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy
+from uavtrack_rl.config import evaluation_config, to_structured
+from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.training.evaluation import evaluate
+from uavtrack_rl.training.runtime import keep_freed_memory
+
+OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
+ACTION, OBSERVATION, MASK = ("agents", "action"), ("agents", "observation"), ("agents", "action_mask")
+
+
+def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float):
+    """Observations ``(N, A, D)``, the planner's moves ``(N, A)`` and costs ``(N, A, U)``."""
+    obs, moves, costs = [], [], []
+    td = env.reset()
+    spec = env.full_action_spec[ACTION]
+    for _ in range(slots):
+        move, cost = planner.plan(td, return_costs=True)
+        obs.append(td.get(OBSERVATION).clone())
+        moves.append(move.clone())
+        costs.append(cost)
+        action = move.clone()
+        action[..., 0] += planner.full_power
+        coin = torch.rand(action.shape) < explore
+        td.set(ACTION, torch.where(coin, spec.rand(), action))
+        td = env.step_mdp(env.step(td))
+    return torch.cat(obs), torch.cat(moves), torch.cat(costs)
+
+
+class Copy(nn.Module):
+    """Five separate 2-layer MLPs on standardised observations: ``(N, A, D)`` -> move logits ``(N, A, U)``."""
+
+    def __init__(self, obs: torch.Tensor, n_moves: int, width: int):
+        super().__init__()
+        self.register_buffer("mu", obs.mean(0))
+        self.register_buffer("sd", obs.std(0) + 1e-6)
+        self.nets = nn.ModuleList(nn.Sequential(nn.Linear(obs.shape[-1], width), nn.ReLU(), nn.Linear(width, width),
+                                                nn.ReLU(), nn.Linear(width, n_moves)) for _ in range(obs.shape[1]))
+
+    def forward(self, obs: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+        x = (obs - self.mu) / self.sd
+        logits = torch.stack([net(x[:, m]) for m, net in enumerate(self.nets)], 1)
+        return logits.masked_fill(~allowed, -1e9)
+
+
+class CopyPolicy:
+    """The copy's greedy move for every UAV, the active UAV at full power (as the planner)."""
+
+    def __init__(self, copy: Copy, planner: PlannerPolicy):
+        self.copy, self.full_power, self.n_moves = copy, planner.full_power, planner.n_moves
+
+    def __call__(self, td):
+        mask = td.get(MASK)
+        allowed = mask[..., : self.n_moves].clone()
+        allowed[:, 0] = mask[:, 0, self.full_power:self.full_power + self.n_moves]
+        with torch.no_grad():
+            move = self.copy(td.get(OBSERVATION), allowed).argmax(-1)
+        move[..., 0] += self.full_power
+        td.set(ACTION, move)
+        return td
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", type=int, default=512)
+    parser.add_argument("--slots", type=int, default=200)
+    parser.add_argument("--explore", type=float, default=0.2)
+    parser.add_argument("--width", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--target", choices=["hard", "soft"], default="hard")
+    parser.add_argument("--temperature", type=float, default=1.0, help="m of cost (--target soft)")
+    parser.add_argument("--eval-episodes", type=int, default=8192)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    keep_freed_memory()
+    torch.manual_seed(args.seed)
+    cfg = to_structured(compose_config(["env=s_curve", *OBS]))
+    env = make_env(cfg, num_envs=args.envs, seed=args.seed)
+    planner = PlannerPolicy(env)
+    obs, moves, costs = labelled_states(env, planner, args.slots, args.explore)
+    allowed = torch.isfinite(costs)
+    n = obs.shape[0]
+    order = torch.randperm(n)
+    train, test = order[: int(0.9 * n)], order[int(0.9 * n):]
+    copy = Copy(obs[train], planner.n_moves, args.width)
+    if args.target == "soft":
+        gap = (costs - costs.min(-1, keepdim=True).values).float()
+        target = torch.softmax(torch.where(allowed, -gap / args.temperature, -torch.inf), -1)
+    else:
+        target = nn.functional.one_hot(moves, planner.n_moves).float()
+    opt = torch.optim.Adam(copy.parameters(), lr=1e-3)
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        b = train[torch.randint(len(train), (2048,))]
+        logp = torch.log_softmax(copy(obs[b], allowed[b]), -1)
+        loss = -(target[b] * logp.clamp_min(-1e4)).sum(-1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        agree = (copy(obs[test], allowed[test]).argmax(-1) == moves[test]).float().mean(0)
+    print(f"{n} labelled states ({args.envs} scenarios x {args.slots} slots, explore {args.explore}); "
+          f"{args.target} targets{f' T={args.temperature}' if args.target == 'soft' else ''}, width {args.width}, "
+          f"{args.steps} steps ({time.perf_counter() - t0:.0f} s), final loss {loss.item():.3f}")
+    print(f"held-out decisions equal to the planner's: active {agree[0]:.3f}, passive "
+          f"{agree[1:].mean():.3f} (chance {1 / planner.n_moves:.3f})")
+    eval_env = make_env(evaluation_config(cfg), num_envs=args.eval_episodes, seed=777)
+    for name, policy in (("pursuit", PursuitPolicy(eval_env)), ("planner", PlannerPolicy(eval_env)),
+                         ("copy", CopyPolicy(copy, PlannerPolicy(eval_env)))):
+        with torch.random.fork_rng():
+            torch.manual_seed(777)
+            metrics, _ = evaluate(policy, eval_env, 777)
+        print(f"{name:8s} on {args.eval_episodes} scenarios: mean error {metrics['error_m']:.2f} m, median "
+              f"{metrics['error_median_m']:.2f} m, CRLB {metrics['crlb_m']:.2f} m", flush=True)
+
+
+if __name__ == "__main__":
+    main()
