@@ -12,10 +12,15 @@ teammates in the body frame) are fitted by cross-entropy for ``--steps`` Adam st
   the planner's own cost of each candidate (CRLB + penalty, m) in its last coordinate-descent sweep,
   so near-equivalent moves share the label and the costly ones are marked.
 
+``--teammate-moves`` (an oracle of coordination, not a deployable policy) adds the other UAVs'
+planner moves of the same slot to each UAV's input (one-hot), at training and at evaluation: how
+much of the gap is that a decentralised policy cannot know its teammates' simultaneous choices,
+which the planner's coordinate descent makes jointly.
+
 Prints the held-out share of decisions equal to the planner's, then the copy's greedy policy
 (active UAV at full power, as the planner) beside pursuit and the planner on ``--eval-episodes``
 fresh scenarios (seed 777, as ``large_eval.py``). Run:
-``python benchmarks/imitation_ceiling.py [--width 64] [--steps 3000] [--target hard|soft]``.
+``python benchmarks/imitation_ceiling.py [--width 64] [--steps 3000] [--target hard|soft] [--teammate-moves]``.
 """
 
 from __future__ import annotations
@@ -54,6 +59,14 @@ def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float):
     return torch.cat(obs), torch.cat(moves), torch.cat(costs)
 
 
+def with_teammate_moves(obs: torch.Tensor, moves: torch.Tensor, n_moves: int) -> torch.Tensor:
+    """``(N, A, D)`` + the other UAVs' moves one-hot -> ``(N, A, D + (A - 1) U)``."""
+    n, a = moves.shape
+    onehot = nn.functional.one_hot(moves, n_moves).float()  # (N, A, U)
+    others = torch.stack([onehot[:, [j for j in range(a) if j != m]].reshape(n, -1) for m in range(a)], 1)
+    return torch.cat([obs, others], -1)
+
+
 class Copy(nn.Module):
     """Five separate 2-layer MLPs on standardised observations: ``(N, A, D)`` -> move logits ``(N, A, U)``."""
 
@@ -73,15 +86,19 @@ class Copy(nn.Module):
 class CopyPolicy:
     """The copy's greedy move for every UAV, the active UAV at full power (as the planner)."""
 
-    def __init__(self, copy: Copy, planner: PlannerPolicy):
-        self.copy, self.full_power, self.n_moves = copy, planner.full_power, planner.n_moves
+    def __init__(self, copy: Copy, planner: PlannerPolicy, teammate_moves: bool = False):
+        self.copy, self.planner, self.teammate_moves = copy, planner, teammate_moves
+        self.full_power, self.n_moves = planner.full_power, planner.n_moves
 
     def __call__(self, td):
         mask = td.get(MASK)
         allowed = mask[..., : self.n_moves].clone()
         allowed[:, 0] = mask[:, 0, self.full_power:self.full_power + self.n_moves]
+        obs = td.get(OBSERVATION)
+        if self.teammate_moves:
+            obs = with_teammate_moves(obs, self.planner.plan(td), self.n_moves)
         with torch.no_grad():
-            move = self.copy(td.get(OBSERVATION), allowed).argmax(-1)
+            move = self.copy(obs, allowed).argmax(-1)
         move[..., 0] += self.full_power
         td.set(ACTION, move)
         return td
@@ -96,6 +113,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--target", choices=["hard", "soft"], default="hard")
     parser.add_argument("--temperature", type=float, default=1.0, help="m of cost (--target soft)")
+    parser.add_argument("--teammate-moves", action="store_true", help="oracle: the others' planner moves as input")
     parser.add_argument("--eval-episodes", type=int, default=8192)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -108,6 +126,8 @@ def main() -> None:
     planner = PlannerPolicy(env)
     obs, moves, costs = labelled_states(env, planner, args.slots, args.explore)
     allowed = torch.isfinite(costs)
+    if args.teammate_moves:
+        obs = with_teammate_moves(obs, moves, planner.n_moves)
     n = obs.shape[0]
     order = torch.randperm(n)
     train, test = order[: int(0.9 * n)], order[int(0.9 * n):]
@@ -130,12 +150,13 @@ def main() -> None:
         agree = (copy(obs[test], allowed[test]).argmax(-1) == moves[test]).float().mean(0)
     print(f"{n} labelled states ({args.envs} scenarios x {args.slots} slots, explore {args.explore}); "
           f"{args.target} targets{f' T={args.temperature}' if args.target == 'soft' else ''}, width {args.width}, "
-          f"{args.steps} steps ({time.perf_counter() - t0:.0f} s), final loss {loss.item():.3f}")
+          f"{args.steps} steps ({time.perf_counter() - t0:.0f} s), final loss {loss.item():.3f}"
+          f"{', with the teammates planner moves (oracle)' if args.teammate_moves else ''}")
     print(f"held-out decisions equal to the planner's: active {agree[0]:.3f}, passive "
           f"{agree[1:].mean():.3f} (chance {1 / planner.n_moves:.3f})")
     eval_env = make_env(evaluation_config(cfg), num_envs=args.eval_episodes, seed=777)
     for name, policy in (("pursuit", PursuitPolicy(eval_env)), ("planner", PlannerPolicy(eval_env)),
-                         ("copy", CopyPolicy(copy, PlannerPolicy(eval_env)))):
+                         ("copy", CopyPolicy(copy, PlannerPolicy(eval_env), args.teammate_moves))):
         with torch.random.fork_rng():
             torch.manual_seed(777)
             metrics, _ = evaluate(policy, eval_env, 777)
