@@ -50,6 +50,8 @@ ROWS_TEACHER: list[tuple[str, list[str]]] = [
     ("obs", OBS),
     ("teacher", TEACHER),
     ("teacher_w10_u32", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32"]),
+    ("+expected64_shaping", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32",
+                             "env.reward.expected_samples=64", *SHAPED]),
 ]
 TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),

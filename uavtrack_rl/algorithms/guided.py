@@ -20,8 +20,9 @@ from __future__ import annotations
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from uavtrack_rl.objectives.teacher import TEACHER_ACTION
+
 ACTION = ("agents", "action")
-TEACHER_ACTION = ("agents", "teacher_action")
 
 __all__ = ["GuidedExploration", "TEACHER_ACTION", "TeacherLabels"]
 

@@ -25,10 +25,10 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
-TEACHER_ACTION = ("agents", "teacher_action")
+TEACHER_ACTION = ("agents", "teacher_action")  # what TeacherLabels writes and the replay buffer keeps
 ACTION_MASK = ("agents", "action_mask")
 
-__all__ = ["TeacherMarginLoss", "large_margin_loss", "online_action_values"]
+__all__ = ["TEACHER_ACTION", "TeacherMarginLoss", "large_margin_loss", "online_action_values"]
 
 
 def large_margin_loss(values: Tensor, teacher_action: Tensor, action_mask: Tensor | None, margin: float) -> Tensor:

@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDictBase
 
 from uavtrack_rl.algorithms import Algorithm
+from uavtrack_rl.objectives.teacher import TEACHER_ACTION
 
 # What the replay buffer keeps of a transition (the info outputs stay out of it).
 BUFFER_KEYS = [
@@ -37,7 +38,7 @@ STEPS_KEY = "steps_to_next_obs"
 # Buffer keys only some configurations have (n-step transitions; env.reward.expected_samples;
 # algo.teacher).
 OPTIONAL_BUFFER_KEYS = [STEPS_KEY, "expected_cost_full_power_m", ("next", "expected_cost_full_power_m"),
-                        ("agents", "teacher_action")]
+                        TEACHER_ACTION]
 # algo.shaping: the info key whose transform is -Phi(s) / kappa (Phi the potential)
 _POTENTIALS = {"log_crlb": ("crlb_full_power_m", torch.log),
                "expected_cost": ("expected_cost_full_power_m", lambda cost: cost)}
