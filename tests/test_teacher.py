@@ -119,3 +119,29 @@ def test_config_refuses_what_it_cannot_do():
                        (["algo=zdrl", "algo.teacher=planner", "algo.teacher_margin=-0.5"], "algo.teacher_margin")):
         with pytest.raises(ConfigError, match=key):
             validate_train_config(to_structured(compose_config(base + extra)))
+
+
+def test_a_teacher_run_checkpoints_and_reloads(tmp_path):
+    """The wrapped loss (its ``base.*`` parameters) and the stored labels survive a checkpoint: the
+    resumed trainer and the evaluation command's loader act as the trained policy does."""
+    from uavtrack_rl.evaluate import load_policy_factory
+    from uavtrack_rl.training import Trainer
+    from uavtrack_rl.training.trainer import read_checkpoint
+
+    cfg = compose_config(["algo=zdrl", "preset=smoke", "algo.teacher=planner", "train.save_buffer=true", *OBS])
+    trainer = Trainer(cfg, tmp_path)
+    assert trainer.train()["iterations"] > 0
+    state = read_checkpoint(tmp_path)
+    assert any(key.startswith("base.") for key in state["loss"])
+    labels = state["loop"]["buffer"]["agents"]["teacher_action"]
+    assert labels.shape == state["loop"]["buffer"]["agents"]["action"].shape
+    resumed = Trainer(cfg, tmp_path, resume=True)
+    assert len(resumed.loop.buffer) == len(trainer.loop.buffer) == labels.shape[0]  # one row per transition
+    for key in (TEACHER_ACTION, ("agents", "observation"), ("next", "reward")):
+        assert torch.equal(resumed.loop.buffer[:].get(key), trainer.loop.buffer[:].get(key))
+    _, policy_for = load_policy_factory(tmp_path)
+    env = make_env(to_structured(cfg), num_envs=64, seed=3)
+    td = env.reset()
+    trained = trainer.algo.policy(td.clone()).get(("agents", "action"))
+    for policy in (resumed.algo.policy, policy_for(env)):
+        assert torch.equal(policy(td.clone()).get(("agents", "action")), trained)

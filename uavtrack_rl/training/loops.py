@@ -194,8 +194,9 @@ class OffPolicyLoop(_Loop):
         from tensordict import TensorDict
 
         if state.get("buffer") is not None:
-            stored = TensorDict.from_dict(state["buffer"])
-            self.buffer.extend(stored.reshape(-1))
+            # one row per stored transition (from_dict alone infers an empty batch size: one row)
+            stored = TensorDict.from_dict(state["buffer"], batch_dims=1)
+            self.buffer.extend(stored)
 
 
 class OnPolicyLoop(_Loop):
