@@ -10,7 +10,10 @@ teammates in the body frame) are fitted by cross-entropy for ``--steps`` Adam st
 - ``--target hard``: to the planner's chosen move;
 - ``--target soft``: to ``softmax(-(cost - min cost) / --temperature)`` over the UAV's allowed moves,
   the planner's own cost of each candidate (CRLB + penalty, m) in its last coordinate-descent sweep,
-  so near-equivalent moves share the label and the costly ones are marked.
+  so near-equivalent moves share the label and the costly ones are marked;
+- ``--target regret``: minimise the expected regret ``sum_a pi(a | o) min(cost(a) - min cost, --clip)``
+  of the copy's softmax policy under the planner's cost (near-ties cost nothing, large mistakes
+  the most).
 
 ``--teammate-moves`` (an oracle of coordination, not a deployable policy) adds the other UAVs'
 planner moves of the same slot to each UAV's input (one-hot), at training and at evaluation: how
@@ -111,7 +114,8 @@ def main() -> None:
     parser.add_argument("--explore", type=float, default=0.2)
     parser.add_argument("--width", type=int, default=64)
     parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--target", choices=["hard", "soft"], default="hard")
+    parser.add_argument("--target", choices=["hard", "soft", "regret"], default="hard")
+    parser.add_argument("--clip", type=float, default=10.0, help="m, the largest regret counted (--target regret)")
     parser.add_argument("--temperature", type=float, default=1.0, help="m of cost (--target soft)")
     parser.add_argument("--teammate-moves", action="store_true", help="oracle: the others' planner moves as input")
     parser.add_argument("--eval-episodes", type=int, default=8192)
@@ -132,9 +136,11 @@ def main() -> None:
     order = torch.randperm(n)
     train, test = order[: int(0.9 * n)], order[int(0.9 * n):]
     copy = Copy(obs[train], planner.n_moves, args.width)
+    gap = torch.where(allowed, costs - costs.min(-1, keepdim=True).values, 0.0).float()
     if args.target == "soft":
-        gap = (costs - costs.min(-1, keepdim=True).values).float()
         target = torch.softmax(torch.where(allowed, -gap / args.temperature, -torch.inf), -1)
+    elif args.target == "regret":
+        regret = gap.clamp_max(args.clip)
     else:
         target = nn.functional.one_hot(moves, planner.n_moves).float()
     opt = torch.optim.Adam(copy.parameters(), lr=1e-3)
@@ -142,18 +148,26 @@ def main() -> None:
     for _ in range(args.steps):
         b = train[torch.randint(len(train), (2048,))]
         logp = torch.log_softmax(copy(obs[b], allowed[b]), -1)
-        loss = -(target[b] * logp.clamp_min(-1e4)).sum(-1).mean()
+        if args.target == "regret":
+            loss = (logp.exp() * regret[b]).sum(-1).mean()
+        else:
+            loss = -(target[b] * logp.clamp_min(-1e4)).sum(-1).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
     with torch.no_grad():
-        agree = (copy(obs[test], allowed[test]).argmax(-1) == moves[test]).float().mean(0)
+        pick = copy(obs[test], allowed[test]).argmax(-1, keepdim=True)
+        agree = (pick.squeeze(-1) == moves[test]).float().mean(0)
+        regret_m = gap[test].gather(-1, pick).squeeze(-1)  # (N, A) the planner's cost above its best
+        chance = (gap[test] * allowed[test]).sum(-1) / allowed[test].sum(-1)
     print(f"{n} labelled states ({args.envs} scenarios x {args.slots} slots, explore {args.explore}); "
           f"{args.target} targets{f' T={args.temperature}' if args.target == 'soft' else ''}, width {args.width}, "
           f"{args.steps} steps ({time.perf_counter() - t0:.0f} s), final loss {loss.item():.3f}"
           f"{', with the teammates planner moves (oracle)' if args.teammate_moves else ''}")
     print(f"held-out decisions equal to the planner's: active {agree[0]:.3f}, passive "
-          f"{agree[1:].mean():.3f} (chance {1 / planner.n_moves:.3f})")
+          f"{agree[1:].mean():.3f} (chance {1 / planner.n_moves:.3f}); the copy's move above the planner's "
+          f"cost: mean {regret_m.mean():.3f} m, share over 1 m {(regret_m > 1).float().mean():.4f} "
+          f"(a random allowed move: mean {chance.mean():.2f} m)")
     eval_env = make_env(evaluation_config(cfg), num_envs=args.eval_episodes, seed=777)
     for name, policy in (("pursuit", PursuitPolicy(eval_env)), ("planner", PlannerPolicy(eval_env)),
                          ("copy", CopyPolicy(copy, PlannerPolicy(eval_env), args.teammate_moves))):
