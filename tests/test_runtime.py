@@ -32,9 +32,12 @@ _PROBE = textwrap.dedent("""
         return float(loss)
     for _ in range(3):
         update()
-    start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    losses = [update() for _ in range(10)]
-    print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - start) / 10, repr(losses))
+    faults, losses = [], []
+    for _ in range(10):
+        start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        losses.append(update())
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - start)
+    print(sorted(faults)[len(faults) // 2], repr(losses))
 """)
 
 
@@ -45,6 +48,9 @@ def _probe(mode: str) -> tuple[float, str]:
 
 
 def test_zdrl_updates_stop_page_faulting_and_compute_the_same_losses():
+    """Faults per update: the median of ten updates, so that a burst outside the allocator during one
+    update does not decide it (once in a CI clone the mean of ten was 245 tuned against 1,846; the
+    medians measure 0 against about 2,100)."""
     default_faults, default_losses = _probe("default")
     tuned_faults, tuned_losses = _probe("tuned")
     # one 4 KiB page per fault: ZD-RL's 5 MiB weight gather alone is 1,280 pages
