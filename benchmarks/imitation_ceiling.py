@@ -15,6 +15,10 @@ teammates in the body frame) are fitted by cross-entropy for ``--steps`` Adam st
   of the copy's softmax policy under the planner's cost (near-ties cost nothing, large mistakes
   the most).
 
+``--dagger K`` adds K DAgger rounds (Ross et al. 2011): the copy flies (with the same share of
+random decisions), the planner labels the states it visits, and the copy is fitted again on all
+labels so far: whether the copy's own state distribution is what it lacks.
+
 ``--teammate-moves`` (an oracle of coordination, not a deployable policy) adds the other UAVs'
 planner moves of the same slot to each UAV's input (one-hot), at training and at evaluation: how
 much of the gap is that a decentralised policy cannot know its teammates' simultaneous choices,
@@ -23,7 +27,8 @@ which the planner's coordinate descent makes jointly.
 Prints the held-out share of decisions equal to the planner's, then the copy's greedy policy
 (active UAV at full power, as the planner) beside pursuit and the planner on ``--eval-episodes``
 fresh scenarios (seed 777, as ``large_eval.py``). Run:
-``python benchmarks/imitation_ceiling.py [--width 64] [--steps 3000] [--target hard|soft] [--teammate-moves]``.
+``python benchmarks/imitation_ceiling.py [--width 64] [--steps 3000] [--target hard|soft|regret] [--dagger K]
+[--teammate-moves]``.
 """
 
 from __future__ import annotations
@@ -44,8 +49,9 @@ OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.o
 ACTION, OBSERVATION, MASK = ("agents", "action"), ("agents", "observation"), ("agents", "action_mask")
 
 
-def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float):
-    """Observations ``(N, A, D)``, the planner's moves ``(N, A)`` and costs ``(N, A, U)``."""
+def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float, flier=None):
+    """Observations ``(N, A, D)``, the planner's moves ``(N, A)`` and costs ``(N, A, U)`` of the
+    states ``flier`` (default: the planner itself) visits with a share ``explore`` of random decisions."""
     obs, moves, costs = [], [], []
     td = env.reset()
     spec = env.full_action_spec[ACTION]
@@ -54,8 +60,11 @@ def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float):
         obs.append(td.get(OBSERVATION).clone())
         moves.append(move.clone())
         costs.append(cost)
-        action = move.clone()
-        action[..., 0] += planner.full_power
+        if flier is not None:
+            action = flier(td.clone(False)).get(ACTION)
+        else:
+            action = move.clone()
+            action[..., 0] += planner.full_power
         coin = torch.rand(action.shape) < explore
         td.set(ACTION, torch.where(coin, spec.rand(), action))
         td = env.step_mdp(env.step(td))
@@ -118,6 +127,7 @@ def main() -> None:
     parser.add_argument("--clip", type=float, default=10.0, help="m, the largest regret counted (--target regret)")
     parser.add_argument("--temperature", type=float, default=1.0, help="m of cost (--target soft)")
     parser.add_argument("--teammate-moves", action="store_true", help="oracle: the others' planner moves as input")
+    parser.add_argument("--dagger", type=int, default=0, help="DAgger rounds after the first fit")
     parser.add_argument("--eval-episodes", type=int, default=8192)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -128,39 +138,57 @@ def main() -> None:
     cfg = to_structured(compose_config(["env=s_curve", *OBS]))
     env = make_env(cfg, num_envs=args.envs, seed=args.seed)
     planner = PlannerPolicy(env)
-    obs, moves, costs = labelled_states(env, planner, args.slots, args.explore)
-    allowed = torch.isfinite(costs)
-    if args.teammate_moves:
-        obs = with_teammate_moves(obs, moves, planner.n_moves)
+
+    def prepare(obs, moves, costs):
+        """The inputs, labels, allowed moves, cost gaps (m) and the fitting target of labelled states."""
+        allowed = torch.isfinite(costs)
+        if args.teammate_moves:
+            obs = with_teammate_moves(obs, moves, planner.n_moves)
+        gap = torch.where(allowed, costs - costs.min(-1, keepdim=True).values, 0.0).float()
+        if args.target == "soft":
+            target = torch.softmax(torch.where(allowed, -gap / args.temperature, -torch.inf), -1)
+        elif args.target == "regret":
+            target = gap.clamp_max(args.clip)
+        else:
+            target = nn.functional.one_hot(moves, planner.n_moves).float()
+        return obs, moves, allowed, gap, target
+
+    def fit(data, rows) -> torch.Tensor:
+        obs, _, allowed, _, target = data
+        for _ in range(args.steps):
+            b = rows[torch.randint(len(rows), (2048,))]
+            logp = torch.log_softmax(copy(obs[b], allowed[b]), -1)
+            if args.target == "regret":  # the expected regret of the copy's softmax policy
+                loss = (logp.exp() * target[b]).sum(-1).mean()
+            else:
+                loss = -(target[b] * logp.clamp_min(-1e4)).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return loss
+
+    data = prepare(*labelled_states(env, planner, args.slots, args.explore))
+    obs, moves, allowed, gap, _ = data  # the held-out decisions below are from this first set
     n = obs.shape[0]
     order = torch.randperm(n)
     train, test = order[: int(0.9 * n)], order[int(0.9 * n):]
     copy = Copy(obs[train], planner.n_moves, args.width)
-    gap = torch.where(allowed, costs - costs.min(-1, keepdim=True).values, 0.0).float()
-    if args.target == "soft":
-        target = torch.softmax(torch.where(allowed, -gap / args.temperature, -torch.inf), -1)
-    elif args.target == "regret":
-        regret = gap.clamp_max(args.clip)
-    else:
-        target = nn.functional.one_hot(moves, planner.n_moves).float()
     opt = torch.optim.Adam(copy.parameters(), lr=1e-3)
     t0 = time.perf_counter()
-    for _ in range(args.steps):
-        b = train[torch.randint(len(train), (2048,))]
-        logp = torch.log_softmax(copy(obs[b], allowed[b]), -1)
-        if args.target == "regret":
-            loss = (logp.exp() * regret[b]).sum(-1).mean()
-        else:
-            loss = -(target[b] * logp.clamp_min(-1e4)).sum(-1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    loss = fit(data, train)
+    for _ in range(args.dagger):  # DAgger: the copy flies, the planner labels its states, refit on all
+        more = prepare(*labelled_states(env, planner, args.slots, args.explore,
+                                        flier=CopyPolicy(copy, planner, args.teammate_moves)))
+        train = torch.cat([train, torch.arange(len(more[0])) + data[0].shape[0]])
+        data = tuple(torch.cat([old, new]) for old, new in zip(data, more))
+        loss = fit(data, train)
     with torch.no_grad():
         pick = copy(obs[test], allowed[test]).argmax(-1, keepdim=True)
         agree = (pick.squeeze(-1) == moves[test]).float().mean(0)
         regret_m = gap[test].gather(-1, pick).squeeze(-1)  # (N, A) the planner's cost above its best
         chance = (gap[test] * allowed[test]).sum(-1) / allowed[test].sum(-1)
-    print(f"{n} labelled states ({args.envs} scenarios x {args.slots} slots, explore {args.explore}); "
+    print(f"{n} labelled states ({args.envs} scenarios x {args.slots} slots, explore {args.explore}"
+          f"{f'; {args.dagger} DAgger rounds of as many' if args.dagger else ''}); "
           f"{args.target} targets{f' T={args.temperature}' if args.target == 'soft' else ''}, width {args.width}, "
           f"{args.steps} steps ({time.perf_counter() - t0:.0f} s), final loss {loss.item():.3f}"
           f"{', with the teammates planner moves (oracle)' if args.teammate_moves else ''}")
