@@ -60,11 +60,7 @@ def labelled_states(env, planner: PlannerPolicy, slots: int, explore: float, fli
         obs.append(td.get(OBSERVATION).clone())
         moves.append(move.clone())
         costs.append(cost)
-        if flier is not None:
-            action = flier(td.clone(False)).get(ACTION)
-        else:
-            action = move.clone()
-            action[..., 0] += planner.full_power
+        action = planner.to_action(move) if flier is None else flier(td.clone(False)).get(ACTION)
         coin = torch.rand(action.shape) < explore
         td.set(ACTION, torch.where(coin, spec.rand(), action))
         td = env.step_mdp(env.step(td))
@@ -100,19 +96,14 @@ class CopyPolicy:
 
     def __init__(self, copy: Copy, planner: PlannerPolicy, teammate_moves: bool = False):
         self.copy, self.planner, self.teammate_moves = copy, planner, teammate_moves
-        self.full_power, self.n_moves = planner.full_power, planner.n_moves
 
     def __call__(self, td):
-        mask = td.get(MASK)
-        allowed = mask[..., : self.n_moves].clone()
-        allowed[:, 0] = mask[:, 0, self.full_power:self.full_power + self.n_moves]
         obs = td.get(OBSERVATION)
         if self.teammate_moves:
-            obs = with_teammate_moves(obs, self.planner.plan(td), self.n_moves)
+            obs = with_teammate_moves(obs, self.planner.plan(td), self.planner.n_moves)
         with torch.no_grad():
-            move = self.copy(obs, allowed).argmax(-1)
-        move[..., 0] += self.full_power
-        td.set(ACTION, move)
+            move = self.copy(obs, self.planner.allowed_moves(td.get(MASK))).argmax(-1)
+        td.set(ACTION, self.planner.to_action(move))
         return td
 
 

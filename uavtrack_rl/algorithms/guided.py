@@ -81,6 +81,5 @@ class TeacherLabels(TensorDictModuleBase):
         self.out_keys = [*policy.out_keys, TEACHER_ACTION]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        labels = self.teacher(tensordict.clone(False)).get(ACTION)
-        tensordict.set(TEACHER_ACTION, labels.to(tensordict.get(("agents", "action_mask")).device))
+        tensordict.set(TEACHER_ACTION, self.teacher(tensordict.clone(False)).get(ACTION))
         return self.policy(tensordict)

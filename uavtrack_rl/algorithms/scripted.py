@@ -181,6 +181,21 @@ class PlannerPolicy:
         violations = self._outside(d).sum(-1) + self._outside(pair).sum(-1)
         return self.crlb(geometry, d, target) + self.penalty * violations
 
+    def allowed_moves(self, mask: Tensor) -> Tensor:
+        """``(E, A, U)`` which moves each UAV may take: the action mask ``(E, A, n_actions)`` at the
+        moves' actions (the active UAV's at full power)."""
+        e, a, _ = mask.shape
+        offset = torch.zeros(a, dtype=torch.long, device=mask.device)
+        offset[0] = self.full_power
+        moves = torch.arange(self.n_moves, device=mask.device)
+        return mask.gather(-1, (offset.unsqueeze(-1) + moves).expand(e, a, self.n_moves))
+
+    def to_action(self, moves: Tensor) -> Tensor:
+        """``(E, A)`` move indices -> the env's actions (the active UAV at full power); a new tensor."""
+        action = moves.clone()
+        action[..., 0] += self.full_power
+        return action
+
     # ---------------------------------------------------------------- policy
     def plan(self, td: TensorDictBase, return_costs: bool = False) -> Tensor | tuple[Tensor, Tensor]:
         """``(E, A)`` chosen move indices (in ``[0, U)``) by coordinate descent on :meth:`cost`.
@@ -198,10 +213,7 @@ class PlannerPolicy:
         cand_d = (cand_pos - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, A, U)
         e, a, u, _ = cand_pos.shape
         mask = td.get(("agents", "action_mask"))  # (E, A, n_actions)
-        offset = torch.zeros(a, dtype=torch.long, device=mask.device)
-        offset[0] = self.full_power
-        moves = torch.arange(u, device=mask.device)
-        allowed = mask.gather(-1, (offset.unsqueeze(-1) + moves).expand(e, a, u))  # (E, A, U)
+        allowed = self.allowed_moves(mask)  # (E, A, U)
         turn = wrap_angle(cand_heading - heading.unsqueeze(-1)).abs()
         hold = torch.where(allowed, turn + self.move_pitch.abs(), math.inf).argmin(-1)  # "hold course" start
         choice = hold  # (E, A), a new tensor: written in place below
@@ -234,7 +246,5 @@ class PlannerPolicy:
         return (choice, torch.stack(costs, 1)) if return_costs else choice
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        action = self.plan(td)
-        action[..., 0] += self.full_power
-        td.set(("agents", "action"), action)
+        td.set(("agents", "action"), self.to_action(self.plan(td)))
         return td
