@@ -9,11 +9,11 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import QValueModule
 
-from uavtrack_rl.modules import (MaskedGreedyHead, QuantileAgentNet, StackedMultiAgentMLP, make_agents_action_spec,
+from uavtrack_rl.modules import (GreedyWhereNotExploring, MaskedGreedyHead, QuantileAgentNet, StackedMultiAgentMLP, make_agents_action_spec,
                                  make_q_policies, make_zdrl_actor)
 
 A, U, OBS, ALLOWED = 5, 100, 6, 25
@@ -135,3 +135,91 @@ def test_policies_act_alike_and_refuse_an_empty_mask():
         MaskedGreedyHead(mlp)(torch.randn(4, A, OBS), empty.expand(4, A, U))
     actor = make_zdrl_actor(OBS, A, U, 8, spec)
     assert isinstance(actor.policy[0].module, MaskedGreedyHead)
+
+
+@pytest.mark.parametrize("kind", ["env", "random", "none"])
+@pytest.mark.parametrize("share", [0.0, 0.3, 0.6, 0.9])
+def test_rows_computes_the_asked_entries_as_the_full_call(kind, share):
+    """``rows``: the asked (scenario, agent) entries equal the full call's (gathered path below
+    ``subset_fraction``, full path above it), the others are -1 and 0; none asked: no network call."""
+    mlp = trained_scale_mlp(2)
+    batch = 2048
+    mask = masks(batch)[kind]
+    obs = 3 * torch.randn(batch, A, OBS)
+    rows = torch.rand(batch, A) < share
+    with torch.no_grad():
+        full_action, full_value = MaskedGreedyHead(mlp)(obs, mask)
+        action, value = MaskedGreedyHead(mlp)(obs, mask, rows=rows)
+    assert torch.equal(action[rows], full_action[rows])
+    torch.testing.assert_close(value[rows], full_value[rows], rtol=1e-5, atol=1e-4)
+    assert (action[~rows] == -1).all() and (value[~rows] == 0).all()
+    assert torch.equal(MaskedGreedyHead(mlp, return_value=False)(obs, mask, rows=rows), action)
+
+
+def test_no_asked_entry_skips_the_network():
+    class Untouchable(StackedMultiAgentMLP):
+        def hidden(self, *args, **kwargs):
+            raise AssertionError("the network ran")
+    mlp = Untouchable(n_agent_inputs=OBS, n_agent_outputs=U, n_agents=A, centralized=False, share_params=False,
+                      depth=2, num_cells=64)
+    action, value = MaskedGreedyHead(mlp)(torch.randn(64, A, OBS), env_mask(64), rows=torch.zeros(64, A, dtype=torch.bool))
+    assert (action == -1).all() and (value == 0).all()
+
+
+@pytest.mark.parametrize("kind", ["env", "random"])
+@pytest.mark.parametrize("eps", [0.0, 0.1, 0.5, 0.9, 1.0])
+def test_greedy_where_not_exploring_takes_the_sequences_actions(kind, eps):
+    """GreedyWhereNotExploring (coins first, the network on the greedy entries only) gives the same
+    actions, draw for draw, as TorchRL's order: the greedy head on everything, then the
+    MaskedEGreedyModule; under DETERMINISTIC it is greedy."""
+    mlp = trained_scale_mlp(3)
+    net = TensorDictModule(mlp, in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")])
+    spec = make_agents_action_spec(A, U)
+    greedy, explore = make_q_policies(net, spec, eps_init=eps, eps_end=eps, greedy_net=mlp)
+    assert isinstance(explore, GreedyWhereNotExploring) and explore[-1] is explore.module[-1]
+    sequence = TensorDictSequential(greedy, explore[-1])
+    batch = 4096
+    td = TensorDict({"agents": TensorDict({"observation": 3 * torch.randn(batch, A, OBS),
+                                           "action_mask": masks(batch)[kind]}, [batch, A])}, [batch])
+    with torch.no_grad():
+        for seed in range(3):
+            torch.manual_seed(seed)
+            expected = sequence(td.clone())["agents", "action"]
+            torch.manual_seed(seed)
+            got = explore(td.clone())
+            assert torch.equal(got["agents", "action"], expected)
+            assert ("agents", "chosen_action_value") not in got.keys(True)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            assert torch.equal(explore(td.clone())["agents", "action"], greedy(td.clone())["agents", "action"])
+    assert td["agents", "action_mask"].gather(-1, expected.unsqueeze(-1)).all()
+
+
+def test_zdrl_mean_head_cache_follows_the_optimiser_and_load_state_dict():
+    """The acting path's cached quantile-averaged head is recomputed after an Adam step and after
+    ``load_state_dict``, and never used with grad enabled."""
+    torch.manual_seed(0)
+    net, other = QuantileAgentNet(OBS, A, U, 8), QuantileAgentNet(OBS, A, U, 8)
+    obs, mask = torch.randn(256, A, OBS), env_mask(256)
+
+    def fresh():
+        weight, bias = net._head(net.mlp.params)
+        return weight.mean(-2).detach(), bias.mean(-1).detach()
+
+    optim = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
+    for _ in range(3):
+        with torch.no_grad():
+            cached = net.linear_head()
+            assert net.linear_head()[0] is cached[0]  # kept while the parameters are unchanged
+        for got, expected in zip(cached, fresh()):
+            assert torch.equal(got, expected)
+        optim.zero_grad()
+        net.chosen_quantiles(obs, torch.zeros(256, A, dtype=torch.long)).square().mean().backward()
+        optim.step()
+    with torch.no_grad():
+        stale = net.linear_head()[0].clone()
+    net.load_state_dict(other.state_dict())
+    with torch.no_grad():
+        action, _ = MaskedGreedyHead(net)(obs, mask)
+        assert not torch.equal(net.linear_head()[0], stale)
+        assert torch.equal(action, reference(other(obs).mean(-1), mask)[0])
+    assert net.linear_head()[0].requires_grad  # with grad: computed, not the no-grad cache

@@ -3,7 +3,7 @@ masked epsilon-greedy exploration."""
 
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP, layer_norm_kwargs
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule, masked_uniform_sample
-from uavtrack_rl.modules.greedy import FastQValueModule, MaskedGreedyHead
+from uavtrack_rl.modules.greedy import FastQValueModule, GreedyWhereNotExploring, MaskedGreedyHead
 from uavtrack_rl.modules.quantile import (
     MaskedQuantileMean,
     QuantileAgentNet,
@@ -18,6 +18,7 @@ from uavtrack_rl.modules.zd_mixer import MEAN_MIXERS, ZDMixer, make_zd_mixer_mod
 
 __all__ = [
     "FastQValueModule",
+    "GreedyWhereNotExploring",
     "JointActionValueNet",
     "MEAN_MIXERS",
     "MaskedEGreedyModule",

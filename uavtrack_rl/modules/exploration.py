@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey, expand_as_right
+from tensordict.utils import NestedKey
 from torchrl.data import Binary, Categorical, Composite, MultiCategorical, TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule
@@ -176,27 +176,28 @@ class MaskedEGreedyModule(EGreedyModule):
             return None
         return spec
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if exploration_type() not in (ExplorationType.RANDOM, None):
-            return tensordict
+    def _action_parent(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, NestedKey]:
+        """The tensordict holding the action (its batch shape is the coins' shape) and its key there."""
+        if isinstance(self.action_key, tuple) and len(self.action_key) > 1:
+            return tensordict.get(self.action_key[:-1]), self.action_key[-1]
+        return tensordict, self.action_key
+
+    def draw(self, tensordict: TensorDictBase, action_shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
+        """The coins and the random actions of one step, drawn before (and independently of) the
+        greedy action: ``explore`` bool (one coin per element of the action's parent tensordict, per
+        agent, broadcast right to ``action_shape``; True = take the random action) and ``random``
+        int64 ``action_shape``, uniform over the allowed actions. The coins are drawn first, then the
+        random actions, from the global generator, as :meth:`forward` does.
+
+        Only for a :class:`~torchrl.data.Categorical` action spec (:meth:`is_categorical`).
+        """
         spec = self._categorical_spec()
         if spec is None:
-            return super().forward(tensordict)
-        if isinstance(self.action_key, tuple) and len(self.action_key) > 1:
-            action_tensordict = tensordict.get(self.action_key[:-1])
-            action_key = self.action_key[-1]
-        else:
-            action_tensordict = tensordict
-            action_key = self.action_key
-        action = action_tensordict.get(action_key)
+            raise TypeError("MaskedEGreedyModule.draw needs a Categorical action spec.")
+        parent, _ = self._action_parent(tensordict)
         device = self.eps.device
-        if action.device != device:
-            raise RuntimeError(
-                f"Expected action and e-greedy module to be on the same device, got {action.device=} "
-                f"and e-greedy device={device}."
-            )
-        # one coin per element of the action's parent tensordict (per agent), as EGreedyModule
-        explore = expand_as_right(torch.rand(action_tensordict.shape, device=device) < self.eps, action)
+        coins = torch.rand(parent.shape, device=device) < self.eps
+        explore = coins.view(*coins.shape, *([1] * (len(action_shape) - coins.ndim))).expand(action_shape)
         n = int(spec.space.n)
         if self.action_mask_key is not None:
             mask = tensordict.get(self.action_mask_key, None)
@@ -205,12 +206,27 @@ class MaskedEGreedyModule(EGreedyModule):
         else:
             mask = spec.mask
         if mask is None:
-            random = torch.randint(n, action.shape, device=device)
-        else:
-            if mask.shape[-1] != n:
-                raise ValueError(
-                    f"The action mask's last dim ({mask.shape[-1]}) must equal the spec's n={n}."
-                )
-            random = masked_uniform_sample(mask, action.shape)
+            return explore, torch.randint(n, action_shape, device=device)
+        if mask.shape[-1] != n:
+            raise ValueError(f"The action mask's last dim ({mask.shape[-1]}) must equal the spec's n={n}.")
+        return explore, masked_uniform_sample(mask, action_shape)
+
+    def is_categorical(self) -> bool:
+        """Whether the random actions come from :meth:`draw` (a Categorical spec) rather than ``spec.rand()``."""
+        return self._categorical_spec() is not None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if exploration_type() not in (ExplorationType.RANDOM, None):
+            return tensordict
+        if not self.is_categorical():
+            return super().forward(tensordict)
+        action_tensordict, action_key = self._action_parent(tensordict)
+        action = action_tensordict.get(action_key)
+        if action.device != self.eps.device:
+            raise RuntimeError(
+                f"Expected action and e-greedy module to be on the same device, got {action.device=} "
+                f"and e-greedy device={self.eps.device}."
+            )
+        explore, random = self.draw(tensordict, action.shape)
         action_tensordict.set(action_key, torch.where(explore, random.to(action.dtype), action))
         return tensordict

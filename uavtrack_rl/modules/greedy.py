@@ -9,12 +9,15 @@ ties, NaN and infinities included).
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import QValueModule
 
-from uavtrack_rl.modules.exploration import distinct_rows
+from uavtrack_rl.modules.exploration import MaskedEGreedyModule, distinct_rows
 
-__all__ = ["FastQValueModule", "MaskedGreedyHead"]
+__all__ = ["FastQValueModule", "GreedyWhereNotExploring", "MaskedGreedyHead"]
 
 
 class FastQValueModule(QValueModule):
@@ -52,9 +55,13 @@ class MaskedGreedyHead(nn.Module):
     ``(*B, A, 1)``.
     """
 
-    def __init__(self, net: nn.Module) -> None:
+    # above this share of the scenarios (for the busiest agent) the full call is cheaper than the gathers
+    subset_fraction = 0.75
+
+    def __init__(self, net: nn.Module, *, return_value: bool = True) -> None:
         super().__init__()
         self.net = net
+        self.return_value = return_value
         self._groups_of: tuple[torch.Tensor, list] | None = None
 
     def _groups(self, rows: torch.Tensor) -> list[tuple[torch.Tensor, slice | None, torch.Tensor | None]]:
@@ -77,7 +84,52 @@ class MaskedGreedyHead(nn.Module):
         return groups
 
     def forward(
-        self, observation: torch.Tensor, action_mask: torch.Tensor | None = None
+        self, observation: torch.Tensor, action_mask: torch.Tensor | None = None, rows: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor] | torch.Tensor:
+        """The action and its value (the action alone when built with ``return_value=False``).
+
+        ``rows`` (bool ``(*B, A)``, optional): the (scenario, agent) entries whose action is needed;
+        the others get action ``-1`` and value 0. When they are at most ``subset_fraction`` of the
+        scenarios for every agent, only those observations go through the network (each agent's
+        rows gathered, padded to the largest agent's count); the computed entries equal the full
+        call's."""
+        if rows is None:
+            action, value = self._greedy(observation, action_mask)
+        else:
+            flat_rows = rows.reshape(-1, observation.shape[-2])
+            counts = flat_rows.sum(0)
+            n_needed = int(counts.max())
+            if n_needed <= self.subset_fraction * flat_rows.shape[0]:
+                action, value = self._on_rows(observation, action_mask, flat_rows, counts, n_needed)
+            else:
+                action, value = self._greedy(observation, action_mask)
+                action, value = action.masked_fill(~rows, -1), value.masked_fill(~rows.unsqueeze(-1), 0.0)
+        return (action, value) if self.return_value else action
+
+    def _on_rows(self, observation, action_mask, flat_rows, counts, n_needed):
+        """The greedy action of the ``flat_rows`` ``(B', A)`` entries only (see :meth:`forward`)."""
+        batch_shape, (n_agents, obs_dim) = observation.shape[:-2], observation.shape[-2:]
+        agent, row = flat_rows.t().nonzero().unbind(1)  # agent-major: each agent's rows ascending
+        position = torch.arange(agent.shape[0], device=agent.device) - (counts.cumsum(0) - counts)[agent]
+        action = torch.full(flat_rows.shape, -1, dtype=torch.int64, device=row.device)
+        value = observation.new_zeros(*flat_rows.shape, 1)
+        if n_needed == 0:  # every entry explores: no network call
+            return action.view(*batch_shape, n_agents), value.view(*batch_shape, n_agents, 1)
+        index = torch.zeros(n_needed, n_agents, dtype=torch.int64, device=row.device)  # padded with row 0
+        index[position, agent] = row
+        agents = torch.arange(n_agents, device=row.device)
+        sub_mask = None
+        if action_mask is not None:
+            distinct = distinct_rows(action_mask)
+            flat_mask = distinct.reshape(-1, *distinct.shape[-2:])
+            sub_mask = (flat_mask.expand(n_needed, n_agents, flat_mask.shape[-1]) if flat_mask.shape[0] == 1
+                        else action_mask.reshape(-1, n_agents, action_mask.shape[-1])[index, agents])
+        sub_action, sub_value = self._greedy(observation.reshape(-1, n_agents, obs_dim)[index, agents], sub_mask)
+        action[row, agent], value[row, agent] = sub_action[position, agent], sub_value[position, agent]
+        return action.view(*batch_shape, n_agents), value.view(*batch_shape, n_agents, 1)
+
+    def _greedy(
+        self, observation: torch.Tensor, action_mask: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         hidden, batch_shape = self.net.hidden(observation)  # (A, B', H)
         weight, bias = self.net.linear_head()  # (A, U, H), (A, U)
@@ -103,3 +155,38 @@ class MaskedGreedyHead(nn.Module):
                 value[agents], action[agents] = v, (i if columns is None else columns.gather(1, i))
         action = action.transpose(0, 1).contiguous().view(*batch_shape, n_agents)
         return action, value.transpose(0, 1).contiguous().view(*batch_shape, n_agents, 1)
+
+
+class GreedyWhereNotExploring(TensorDictSequential):
+    """Epsilon-greedy over :class:`MaskedGreedyHead` that evaluates the network only where it is needed.
+
+    ``GreedyWhereNotExploring(head, explore)``: ``head`` a ``TensorDictModule`` of a
+    ``MaskedGreedyHead(net, return_value=False)`` (in_keys: observation, action mask; out_keys: the
+    action) and ``explore`` a :class:`~uavtrack_rl.modules.MaskedEGreedyModule` on that action. Under
+    ``ExplorationType.RANDOM`` (or none) it draws the step's coins and random actions first
+    (:meth:`MaskedEGreedyModule.draw`) and runs the head on the (scenario, agent) entries whose coin
+    says greedy only: at epsilon 0.5 half the network's rows, at epsilon 1 none. The actions equal
+    those of running ``head`` then ``explore`` in sequence (the head draws no random numbers, so the
+    same draws happen in the same order). Otherwise (a deterministic exploration type, a spec
+    ``explore`` samples with ``spec.rand()``, extra arguments) it is that sequence.
+    ``self[-1]`` is ``explore`` (its ``step``, ``eps`` and ``state_dict``), as for a plain sequence.
+    """
+
+    def __init__(self, head: TensorDictModule, explore: MaskedEGreedyModule) -> None:
+        if not isinstance(getattr(head, "module", None), MaskedGreedyHead) or head.module.return_value:
+            raise TypeError("GreedyWhereNotExploring needs a TensorDictModule of MaskedGreedyHead(return_value=False).")
+        if not isinstance(explore, MaskedEGreedyModule):
+            raise TypeError("GreedyWhereNotExploring needs a MaskedEGreedyModule.")
+        super().__init__(head, explore)
+
+    def forward(self, tensordict: TensorDictBase, tensordict_out: TensorDictBase | None = None, **kwargs):
+        head, explore = self.module[0], self.module[-1]
+        if (tensordict_out is not None or kwargs or not explore.is_categorical()
+                or exploration_type() not in (ExplorationType.RANDOM, None)):
+            return super().forward(tensordict, tensordict_out, **kwargs)
+        observation_key, mask_key = head.in_keys
+        observation = tensordict.get(observation_key)
+        coins, random = explore.draw(tensordict, observation.shape[:-1])
+        action = head.module(observation, tensordict.get(mask_key), rows=~coins)
+        tensordict.set(head.out_keys[0], torch.where(coins, random, action))
+        return tensordict
