@@ -93,45 +93,58 @@ class MaskedGreedyHead(nn.Module):
         scenarios for every agent, only those observations go through the network (each agent's
         rows gathered, padded to the largest agent's count); the computed entries equal the full
         call's."""
+        batch_shape, n_agents = observation.shape[:-2], observation.shape[-2]
         if rows is None:
-            action, value = self._greedy(observation, action_mask)
+            action, value = self._agent_major(observation, action_mask)
         else:
-            flat_rows = rows.reshape(-1, observation.shape[-2])
-            counts = flat_rows.sum(0)
+            greedy = rows.reshape(-1, n_agents).t()  # (A, B'), a view
+            counts = greedy.sum(1)
             n_needed = int(counts.max())
-            if n_needed <= self.subset_fraction * flat_rows.shape[0]:
-                action, value = self._on_rows(observation, action_mask, flat_rows, counts, n_needed)
+            if n_needed <= self.subset_fraction * greedy.shape[1]:
+                action, value = self._on_rows(observation, action_mask, greedy, counts, n_needed)
             else:
-                action, value = self._greedy(observation, action_mask)
-                action, value = action.masked_fill(~rows, -1), value.masked_fill(~rows.unsqueeze(-1), 0.0)
-        return (action, value) if self.return_value else action
+                action, value = self._agent_major(observation, action_mask)
+                action, value = action.masked_fill(~greedy, -1), value.masked_fill(~greedy, 0.0)
+        action = action.t().contiguous().view(*batch_shape, n_agents)
+        if not self.return_value:
+            return action
+        return action, value.t().contiguous().view(*batch_shape, n_agents, 1)
 
-    def _on_rows(self, observation, action_mask, flat_rows, counts, n_needed):
-        """The greedy action of the ``flat_rows`` ``(B', A)`` entries only (see :meth:`forward`)."""
-        batch_shape, (n_agents, obs_dim) = observation.shape[:-2], observation.shape[-2:]
-        agent, row = flat_rows.t().nonzero().unbind(1)  # agent-major: each agent's rows ascending
-        position = torch.arange(agent.shape[0], device=agent.device) - (counts.cumsum(0) - counts)[agent]
-        action = torch.full(flat_rows.shape, -1, dtype=torch.int64, device=row.device)
-        value = observation.new_zeros(*flat_rows.shape, 1)
+    def _on_rows(self, observation, action_mask, greedy, counts, n_needed):
+        """Agent-major ``(A, B')`` action and value of the ``greedy`` ``(A, B')`` entries only (the
+        others -1 and 0), each agent's entries gathered into ``n_needed`` rows (see :meth:`forward`)."""
+        n_agents, n_rows = greedy.shape
+        action = torch.full((n_agents, n_rows + 1), -1, dtype=torch.int64, device=greedy.device)
+        value = observation.new_zeros(n_agents, n_rows + 1)  # column n_rows: where the padding lands
         if n_needed == 0:  # every entry explores: no network call
-            return action.view(*batch_shape, n_agents), value.view(*batch_shape, n_agents, 1)
-        index = torch.zeros(n_needed, n_agents, dtype=torch.int64, device=row.device)  # padded with row 0
-        index[position, agent] = row
-        agents = torch.arange(n_agents, device=row.device)
+            return action[:, :n_rows], value[:, :n_rows]
+        agent, row = greedy.nonzero().unbind(1)  # each agent's rows ascending
+        position = torch.arange(agent.shape[0], device=agent.device) - (counts.cumsum(0) - counts)[agent]
+        index = torch.full((n_agents, n_needed), n_rows, dtype=torch.int64, device=row.device)
+        index[agent, position] = row  # (A, n_needed): agent m's rows, padded with n_rows
+        source = index.clamp_max(n_rows - 1)  # the padding reads a real row, its result is dropped
+        def agent_major(x):  # (*B, A, F) -> (A, B', F), a view
+            return x.reshape(n_rows, n_agents, x.shape[-1]).transpose(0, 1)
+        def rows_of(x):  # (A, B', F) -> the gathered (n_needed, A, F), a view of contiguous (A, n_needed, F)
+            return x.gather(1, source.unsqueeze(-1).expand(-1, -1, x.shape[-1])).transpose(0, 1)
         sub_mask = None
         if action_mask is not None:
             distinct = distinct_rows(action_mask)
-            flat_mask = distinct.reshape(-1, *distinct.shape[-2:])
-            sub_mask = (flat_mask.expand(n_needed, n_agents, flat_mask.shape[-1]) if flat_mask.shape[0] == 1
-                        else action_mask.reshape(-1, n_agents, action_mask.shape[-1])[index, agents])
-        sub_action, sub_value = self._greedy(observation.reshape(-1, n_agents, obs_dim)[index, agents], sub_mask)
-        action[row, agent], value[row, agent] = sub_action[position, agent], sub_value[position, agent]
-        return action.view(*batch_shape, n_agents), value.view(*batch_shape, n_agents, 1)
+            if distinct.shape[:-2].numel() == 1:  # constant over the scenarios: no gather
+                sub_mask = distinct.reshape(1, *distinct.shape[-2:]).expand(n_needed, n_agents, action_mask.shape[-1])
+            else:
+                sub_mask = rows_of(agent_major(action_mask.expand(*observation.shape[:-1], action_mask.shape[-1])))
+        sub_action, sub_value = self._agent_major(rows_of(agent_major(observation)), sub_mask)
+        action.scatter_(1, index, sub_action)
+        if self.return_value:
+            value.scatter_(1, index, sub_value)
+        return action[:, :n_rows], value[:, :n_rows]
 
-    def _greedy(
+    def _agent_major(
         self, observation: torch.Tensor, action_mask: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        hidden, batch_shape = self.net.hidden(observation)  # (A, B', H)
+        """The greedy allowed action and its value, agent-major ``(A, B')``."""
+        hidden, _ = self.net.hidden(observation)  # (A, B', H)
         weight, bias = self.net.linear_head()  # (A, U, H), (A, U)
         n_agents, n_actions = weight.shape[:2]
         if action_mask is not None:  # the rows that differ: a mask broadcast over scenarios is one (A, U)
@@ -143,18 +156,17 @@ class MaskedGreedyHead(nn.Module):
                 mask = action_mask.reshape(-1, n_agents, n_actions).transpose(0, 1)
                 out.masked_fill_(~mask, torch.finfo(out.dtype).min)
             value, action = out.max(-1)
-        else:
-            value = hidden.new_empty(hidden.shape[:2])
-            action = torch.empty(hidden.shape[:2], dtype=torch.int64, device=hidden.device)
-            for agents, span, columns in self._groups(distinct.reshape(n_agents, n_actions)):
-                index = span if span is not None else agents  # a slice (no copy) for consecutive agents
-                h, w, b = hidden[index], weight[index], bias[index]
-                if columns is not None:
-                    w, b = w.gather(1, columns.unsqueeze(-1).expand(-1, -1, w.shape[-1])), b.gather(1, columns)
-                v, i = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2)).max(-1)  # (g, B')
-                value[agents], action[agents] = v, (i if columns is None else columns.gather(1, i))
-        action = action.transpose(0, 1).contiguous().view(*batch_shape, n_agents)
-        return action, value.transpose(0, 1).contiguous().view(*batch_shape, n_agents, 1)
+            return action, value
+        value = hidden.new_empty(hidden.shape[:2])
+        action = torch.empty(hidden.shape[:2], dtype=torch.int64, device=hidden.device)
+        for agents, span, columns in self._groups(distinct.reshape(n_agents, n_actions)):
+            index = span if span is not None else agents  # a slice (no copy) for consecutive agents
+            h, w, b = hidden[index], weight[index], bias[index]
+            if columns is not None:
+                w, b = w.gather(1, columns.unsqueeze(-1).expand(-1, -1, w.shape[-1])), b.gather(1, columns)
+            v, i = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2)).max(-1)  # (g, B')
+            value[agents], action[agents] = v, (i if columns is None else columns.gather(1, i))
+        return action, value
 
 
 class GreedyWhereNotExploring(TensorDictSequential):
