@@ -3,7 +3,8 @@
 Checks an optimisation of the env step (issue 10): the other checkout's ``uavtrack_rl`` package is
 copied under another name (``uavtrack_rl_other``) into a temporary directory and imported beside
 this one; both envs are built from the same config and seed, stepped alternately with the same
-actions, and every output is compared bit for bit (``torch.equal``) at each step. Alternating
+actions (which of the two steps first alternates), and every output is compared bit for bit
+(``torch.equal``) at each step. Alternating
 makes a shared machine's load hit both alike.
 
 Run (e.g. against main)::
@@ -34,6 +35,7 @@ from omegaconf import OmegaConf
 import uavtrack_rl
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.localization import tswls
+from uavtrack_rl.training.runtime import keep_freed_memory
 
 OTHER = "uavtrack_rl_other"
 
@@ -60,6 +62,7 @@ def main() -> None:
     parser.add_argument("--overrides", nargs="*", default=["env=s_curve"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    keep_freed_memory()  # as the trainer (train.malloc_tuning) and the other benchmarks
     with tempfile.TemporaryDirectory() as workdir:
         other_envs = import_other(args.other.resolve(), Path(workdir))
         # one composed config, handed to both as plain data (each validates it with its own schema)
@@ -79,8 +82,9 @@ def main() -> None:
         compared = 0
         for i in range(args.steps + 5):
             action = spec.rand()
+            order = list(envs) if i % 2 else list(envs)[::-1]  # alternate who goes first: no position bias
             calls = [(name, lambda name=name: envs[name].step(tds[name].set(("agents", "action"), action)))
-                     for name in envs]
+                     for name in order]
             calls.append(("tswls", lambda: tswls(pos[:, 0], pos[:, 1:], sums, variance)))
             outs = {}
             for name, call in calls:

@@ -180,7 +180,7 @@ def bench(method: str, num_envs: int, args) -> dict[str, float]:
         ref = reference_policies(algo, method, args.eps)
         loops["greedy_ref"] = (ref["greedy_ref"], ExplorationType.DETERMINISTIC)
         loops["eps_ref"] = (ref["eps_ref"], ExplorationType.RANDOM)
-    steps = max(5, args.scenario_steps // num_envs)
+    steps = max(args.min_steps, args.scenario_steps // num_envs)
     rates: dict[str, list[float]] = {name: [] for name in loops}
     for _ in range(args.rounds):
         for name, (policy, mode) in loops.items():
@@ -201,8 +201,10 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096], help="scenario counts E")
     parser.add_argument("--eps", type=float, default=0.5, help="epsilon of the exploration policy")
     parser.add_argument("--scenario-steps", type=int, default=40_960,
-                        help="scenario-steps per timed loop (E=4096: 10 env steps)")
-    parser.add_argument("--rounds", type=int, default=3, help="rotations of the timed loops (median)")
+                        help="scenario-steps per timed loop (E=256: 160 env steps)")
+    parser.add_argument("--min-steps", type=int, default=20,
+                        help="env steps per timed loop at least (E=4096: 20; with 10, one method's rounds spread 170k-312k steps/s)")
+    parser.add_argument("--rounds", type=int, default=5, help="rotations of the timed loops (median)")
     parser.add_argument("--batches", type=int, default=2, help="collector batches timed per method and E")
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--batch-size", type=int, default=512)
