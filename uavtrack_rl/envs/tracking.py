@@ -39,9 +39,10 @@ _REWARD_SEED_OFFSET = 0x5EED  # the expected-error reward's generator: seed + th
 
 
 def _distance(a: Tensor, b: Tensor) -> Tensor:
-    """Euclidean distance over the last axis (``sqrt`` of a sum of squares: cheaper than ``norm`` here)."""
-    sq = (a - b).square()
-    return (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
+    """Euclidean distance over the last axis (``sqrt`` of a sum of squares: cheaper than ``norm`` here),
+    one coordinate at a time: a broadcast over a size-3 inner dim is twice as slow on CPU (E = 4096)."""
+    sq = [(a[..., i] - b[..., i]).square_() for i in range(3)]
+    return (sq[0] + sq[1]).add_(sq[2]).sqrt_()
 
 
 @contextlib.contextmanager
@@ -142,14 +143,17 @@ class UAVTrackingEnv(EnvBase):
         self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
                                                 include_blade_profile=en.include_blade_profile, **consts)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
-        # Per-move tables (SPEC 10: move = yaw index * n_pitch + pitch index): one gather per
-        # quantity in the step instead of integer divisions and advanced indexing.
+        # Per-action tables (SPEC 10: action = power index * n_moves + move, move = yaw index * n_pitch
+        # + pitch index; a passive UAV's action is read as its move, action % n_moves): one gather
+        # per quantity in the step instead of integer divisions (an int64 % over (E, A) alone cost
+        # about 0.1 ms of a 5.6 ms step at E = 4096) and advanced indexing.
         n_pitch = len(kin.pitch_grid_deg)
-        move = torch.arange(self.n_moves, device=self.device)
-        self._yaw_by_move = self._yaw_grid[move // n_pitch]
-        self._pitch_by_move = self._pitch_grid[move % n_pitch]
-        self._speed_by_move = self._speed_by_pitch[move % n_pitch]
-        self._flight_j_by_move = self._flight_j_by_pitch[move % n_pitch]
+        move = torch.arange(self.n_actions, device=self.device) % self.n_moves
+        self._yaw_by_action = self._yaw_grid[move // n_pitch]
+        self._pitch_by_action = self._pitch_grid[move % n_pitch]
+        self._speed_by_action = self._speed_by_pitch[move % n_pitch]
+        self._flight_j_by_action = self._flight_j_by_pitch[move % n_pitch]
+        self._power_by_action = self._power_levels.repeat_interleave(self.n_moves)  # the active UAV's p_0
         mask = torch.zeros(self.n_agents, self.n_actions, dtype=torch.bool, device=self.device)
         mask[0] = True
         mask[1:, : self.n_moves] = True
@@ -363,9 +367,10 @@ class UAVTrackingEnv(EnvBase):
     def _violations(self, target_distance: Tensor) -> Tensor:
         """``(E,)`` number of violated distance constraints (6e-6f) this slot."""
         c, pos = self.cfg.constraints, self._uav_pos
-        # All A(A-1)/2 pairs as A-1 shifted differences (cheaper than gathering pair indices).
-        sq = torch.cat([(pos[:, k:] - pos[:, :-k]).square() for k in range(1, self.n_agents)], dim=1)
-        d_pair = (sq[..., 0] + sq[..., 1] + sq[..., 2]).sqrt()
+        # All A(A-1)/2 pairs as A-1 shifted differences (cheaper than gathering pair indices), per coordinate.
+        coords = pos.permute(2, 0, 1)  # (3, E, A), a view
+        sq = torch.cat([coords[..., k:] - coords[..., :-k] for k in range(1, self.n_agents)], dim=-1).square_()
+        d_pair = (sq[0] + sq[1]).add_(sq[2]).sqrt_()
         return (((target_distance < c.l_min_m) | (target_distance > c.l_max_m)).sum(-1)
                 + ((d_pair < c.l_min_m) | (d_pair > c.l_max_m)).sum(-1))
 
@@ -463,10 +468,10 @@ class UAVTrackingEnv(EnvBase):
         action = tensordict.get(("agents", "action")).long()
         if cfg.reward.mode == "distance_improvement":  # the diagnostic reward needs the slot's start
             start_distance = _distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
-        move = (action % self.n_moves).reshape(-1)  # power is the slowest digit (SPEC 10)
-        yaw, pitch, speed, flight_j = (table.index_select(0, move).view(action.shape) for table in (
-            self._yaw_by_move, self._pitch_by_move, self._speed_by_move, self._flight_j_by_move))
-        power_w = self._power_levels[(action[:, 0] // self.n_moves).clamp_max(len(self._power_levels) - 1)]
+        flat = action.reshape(-1)  # power is the slowest digit (SPEC 10), moot for the passive UAVs
+        yaw, pitch, speed, flight_j = (table.index_select(0, flat).view(action.shape) for table in (
+            self._yaw_by_action, self._pitch_by_action, self._speed_by_action, self._flight_j_by_action))
+        power_w = self._power_by_action.index_select(0, action[:, 0])
         self._uav_pos, self._heading, clipped = step_uavs(  # eq. 1
             self._uav_pos, self._heading, yaw, pitch, speed, kin.dt_s, yaw_mode=kin.yaw_mode,
             z_min_m=kin.z_min_m)

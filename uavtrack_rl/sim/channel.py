@@ -53,8 +53,10 @@ def elevation_deg(passive_positions: Tensor, bs_position: Tensor) -> tuple[Tenso
     """
     bs = torch.as_tensor(bs_position, dtype=passive_positions.dtype, device=passive_positions.device)
     if bs.dim() == 2:
-        bs = bs.unsqueeze(-2)
-    offset = passive_positions - bs
+        offset = passive_positions - bs.unsqueeze(-2)
+    else:  # one BS: over the flattened (M x 3) row, a contiguous inner dim (4x faster at E = 4096 than a size-3 one)
+        n_uavs = passive_positions.shape[-2]
+        offset = (passive_positions.flatten(-2) - bs.repeat(n_uavs)).view(passive_positions.shape)
     height = offset[..., 2]
     # Component-wise norm: cheaper on CPU than a reduction over a size-3 dimension.
     distance = torch.addcmul(torch.addcmul(height * height, offset[..., 0], offset[..., 0]),
