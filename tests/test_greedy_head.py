@@ -194,32 +194,38 @@ def test_greedy_where_not_exploring_takes_the_sequences_actions(kind, eps):
     assert td["agents", "action_mask"].gather(-1, expected.unsqueeze(-1)).all()
 
 
-def test_zdrl_mean_head_cache_follows_the_optimiser_and_load_state_dict():
-    """The acting path's cached quantile-averaged head is recomputed after an Adam step and after
-    ``load_state_dict``, and never used with grad enabled."""
+def test_zdrl_acting_head_follows_a_fused_adam_step_and_a_loss_load_state_dict():
+    """The acting path reads the parameters the loss trains: after a fused-Adam step and after the
+    trainer's resume path (``loss.load_state_dict``, which updates TorchRL's functional parameters in
+    place without bumping their version counters) it acts as a fresh network with those weights.
+    (A version-keyed cache of the quantile-averaged head was tried and failed exactly here.)"""
+    from uavtrack_rl.algorithms import build_algorithm
+    from uavtrack_rl.config import to_structured
+    from uavtrack_rl.envs import compose_config, make_env
+
+    cfg = to_structured(compose_config(["algo=zdrl", "num_envs=64"]))
+    env = make_env(cfg, num_envs=64, seed=0)
     torch.manual_seed(0)
-    net, other = QuantileAgentNet(OBS, A, U, 8), QuantileAgentNet(OBS, A, U, 8)
-    obs, mask = torch.randn(256, A, OBS), env_mask(256)
+    algo = build_algorithm(env, cfg.algo, total_frames=1000)
+    torch.manual_seed(1)
+    other = build_algorithm(env, cfg.algo, total_frames=1000)
+    td = env.reset()
+    net = algo.policy[0].module.net
 
-    def fresh():
-        weight, bias = net._head(net.mlp.params)
-        return weight.mean(-2).detach(), bias.mean(-1).detach()
+    def greedy(a):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return a.policy(td.clone())["agents", "action"]
 
-    optim = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
-    for _ in range(3):
+    def expected(n):  # the masked argmax of the quantile means on the full U x N head
         with torch.no_grad():
-            cached = net.linear_head()
-            assert net.linear_head()[0] is cached[0]  # kept while the parameters are unchanged
-        for got, expected in zip(cached, fresh()):
-            assert torch.equal(got, expected)
-        optim.zero_grad()
-        net.chosen_quantiles(obs, torch.zeros(256, A, dtype=torch.long)).square().mean().backward()
-        optim.step()
-    with torch.no_grad():
-        stale = net.linear_head()[0].clone()
-    net.load_state_dict(other.state_dict())
-    with torch.no_grad():
-        action, _ = MaskedGreedyHead(net)(obs, mask)
-        assert not torch.equal(net.linear_head()[0], stale)
-        assert torch.equal(action, reference(other(obs).mean(-1), mask)[0])
-    assert net.linear_head()[0].requires_grad  # with grad: computed, not the no-grad cache
+            return reference(n(td["agents", "observation"]).mean(-1), td["agents", "action_mask"])[0]
+
+    assert torch.equal(greedy(algo), expected(net))
+    optim = torch.optim.Adam(algo.loss.parameters(), lr=0.5, fused=True)
+    net.chosen_quantiles(td["agents", "observation"], greedy(algo)).square().mean().backward()
+    optim.step()
+    after_step = greedy(algo)
+    assert torch.equal(after_step, expected(net))
+    algo.loss.load_state_dict(other.loss.state_dict())
+    loaded = greedy(algo)
+    assert torch.equal(loaded, greedy(other)) and not torch.equal(loaded, after_step)

@@ -19,7 +19,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
-from torch.optim.optimizer import register_optimizer_step_post_hook
 from torchrl.data import Categorical, Composite
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP, layer_norm_kwargs
 from uavtrack_rl.modules.exploration import MaskedEGreedyModule
@@ -34,18 +33,6 @@ __all__ = [
     "make_q_value_policy",
     "make_zdrl_actor",
 ]
-
-
-_OPTIMIZER_STEPS = [0, None]  # steps of any torch.optim optimiser since the hook below was registered, its handle
-
-
-def _optimizer_steps() -> int:
-    """How many optimiser steps (any ``torch.optim.Optimizer``) have run since the first call."""
-    if _OPTIMIZER_STEPS[1] is None:
-        def count(*_args) -> None:
-            _OPTIMIZER_STEPS[0] += 1
-        _OPTIMIZER_STEPS[1] = register_optimizer_step_post_hook(count)
-    return _OPTIMIZER_STEPS[0]
 
 
 class _GatheredHead(torch.autograd.Function):
@@ -175,12 +162,6 @@ class QuantileAgentNet(nn.Module):
         if not self.mlp.stacked:
             raise TypeError("QuantileAgentNet supports Linear layers + parameter-free activations only.")
         self._head_key = self.mlp.head_key
-        self._mean_head: tuple[tuple, tuple[torch.Tensor, torch.Tensor]] | None = None  # see linear_head
-        self.register_load_state_dict_post_hook(QuantileAgentNet._drop_mean_head)
-
-    @staticmethod
-    def _drop_mean_head(module: "QuantileAgentNet", _incompatible_keys) -> None:
-        module._mean_head = None
 
     def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``.
@@ -207,25 +188,12 @@ class QuantileAgentNet(nn.Module):
     def linear_head(self, params: TensorDictBase | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The quantile-averaged head of ``M(o_m, a)``: weight ``(A, U, H)``, bias ``(A, U)``.
 
-        Without ``params`` and without grad (the acting path: every collection step) the average is
-        kept until the head's parameters may have changed: any optimiser step (a global
-        ``torch.optim`` post-step hook counts them; fused Adam leaves the version counters alone),
-        ``load_state_dict`` (a post hook), a new storage or version counter of the head's weight or
-        bias (other in-place updates). A write through a parameter's ``.data`` is seen by none of
-        them and needs ``net._mean_head = None`` after it. The average costs about 40 us per call at
-        U x N = 800, a tenth of ZD-RL's greedy step at E = 256.
+        Formed on every call (about 40 us at U x N = 800): a cache keyed on the parameters' version
+        counters was tried and dropped, since fused Adam and a loss module's ``load_state_dict``
+        (TorchRL's functional parameters) update them in place without bumping the counters.
         """
-        cacheable = params is None and not torch.is_grad_enabled()
-        if cacheable:
-            layer = self.mlp.params[self._head_key]
-            key = (_optimizer_steps(), *((t.data_ptr(), t._version) for t in (layer["weight"], layer["bias"])))
-            if self._mean_head is not None and self._mean_head[0] == key:
-                return self._mean_head[1]
         weight, bias = self._head(self.mlp.params if params is None else params)
-        head = weight.mean(-2), bias.mean(-1)
-        if cacheable:
-            self._mean_head = (key, head)
-        return head
+        return weight.mean(-2), bias.mean(-1)
 
     def _to_batch_major(self, x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """``(A, B', *F)`` -> ``(*B, A, *F)``."""
