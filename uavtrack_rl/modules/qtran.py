@@ -107,8 +107,10 @@ class QTranNetworks(NamedTuple):
         policy: greedy over the allowed actions of each agent's own utility
             (:class:`~uavtrack_rl.modules.MaskedGreedyHead` on the utilities: writes
             ``(group, "action")`` and ``(group, "chosen_action_value")``).
-        exploration_policy: ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule` (its
-            last module).
+        exploration_policy: a :class:`~uavtrack_rl.modules.GreedyWhereNotExploring` (the utilities'
+            head where the coins say greedy; writes ``(group, "action")`` only) for stacked
+            utilities, else ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule`; the
+            MaskedEGreedyModule is its last module either way.
     """
 
     utility_network: TensorDictModule

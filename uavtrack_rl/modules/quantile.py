@@ -318,9 +318,12 @@ class ZDRLActor(NamedTuple):
             loss's target argmax); with ``action_quantiles=True`` ``value_network`` (the full
             ``U x N`` head) + TorchRL's :class:`~torchrl.modules.QValueModule`, which also writes
             ``(group, "action_quantiles")`` and the masked means ``(group, "action_value")``.
-        exploration_policy: ``policy`` + :class:`~uavtrack_rl.modules.MaskedEGreedyModule` (its
-            last module; call ``exploration_policy[-1].step(frames)`` to anneal epsilon). Random
-            actions are drawn uniformly among the allowed ones, one coin per agent.
+        exploration_policy: by default a :class:`~uavtrack_rl.modules.GreedyWhereNotExploring`
+            (the coins first, the head where they say greedy; writes ``(group, "action")`` only),
+            with ``action_quantiles=True`` ``policy`` + the exploration module; either way
+            :class:`~uavtrack_rl.modules.MaskedEGreedyModule` is its last module (call
+            ``exploration_policy[-1].step(frames)`` to anneal epsilon). Random actions are drawn
+            uniformly among the allowed ones, one coin per agent.
     """
 
     value_network: TensorDictSequential
