@@ -43,6 +43,7 @@ from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.modules import MaskedQuantileMean
+from uavtrack_rl.objectives import total_loss
 from uavtrack_rl.training.loops import BUFFER_KEYS, learning_rewards
 from uavtrack_rl.training.runtime import keep_freed_memory
 
@@ -98,7 +99,7 @@ def _update_stepper(algo, cfg, next_batch: Callable) -> Callable[[], float]:
     def step() -> float:
         t0 = time.perf_counter()
         out = algo.loss(next_batch())
-        loss = out["loss"] if "loss" in out.keys() else sum(v for k, v in out.items() if k.startswith("loss_"))
+        loss = total_loss(out)
         optim.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(algo.loss.parameters(), cfg.algo.grad_clip_norm)

@@ -104,20 +104,23 @@ class MaskedGreedyHead(nn.Module):
                 action, value = self._on_rows(observation, action_mask, greedy, counts, n_needed)
             else:
                 action, value = self._agent_major(observation, action_mask)
-                action, value = action.masked_fill(~greedy, -1), value.masked_fill(~greedy, 0.0)
+                action = action.masked_fill(~greedy, -1)
+                value = value.masked_fill(~greedy, 0.0) if self.return_value else None
         action = action.t().contiguous().view(*batch_shape, n_agents)
         if not self.return_value:
             return action
         return action, value.t().contiguous().view(*batch_shape, n_agents, 1)
 
     def _on_rows(self, observation, action_mask, greedy, counts, n_needed):
-        """Agent-major ``(A, B')`` action and value of the ``greedy`` ``(A, B')`` entries only (the
-        others -1 and 0), each agent's entries gathered into ``n_needed`` rows (see :meth:`forward`)."""
+        """Agent-major ``(A, B')`` action and value (None without ``return_value``) of the ``greedy``
+        ``(A, B')`` entries only (the others -1 and 0), each agent's entries gathered into
+        ``n_needed`` rows (see :meth:`forward`)."""
         n_agents, n_rows = greedy.shape
         action = torch.full((n_agents, n_rows + 1), -1, dtype=torch.int64, device=greedy.device)
-        value = observation.new_zeros(n_agents, n_rows + 1)  # column n_rows: where the padding lands
+        # column n_rows: where the padding lands; the value only when it is returned
+        value = observation.new_zeros(n_agents, n_rows + 1) if self.return_value else None
         if n_needed == 0:  # every entry explores: no network call
-            return action[:, :n_rows], value[:, :n_rows]
+            return action[:, :n_rows], None if value is None else value[:, :n_rows]
         agent, row = greedy.nonzero().unbind(1)  # each agent's rows ascending
         position = torch.arange(agent.shape[0], device=agent.device) - (counts.cumsum(0) - counts)[agent]
         index = torch.full((n_agents, n_needed), n_rows, dtype=torch.int64, device=row.device)
@@ -136,9 +139,9 @@ class MaskedGreedyHead(nn.Module):
                 sub_mask = rows_of(agent_major(action_mask.expand(*observation.shape[:-1], action_mask.shape[-1])))
         sub_action, sub_value = self._agent_major(rows_of(agent_major(observation)), sub_mask)
         action.scatter_(1, index, sub_action)
-        if self.return_value:
-            value.scatter_(1, index, sub_value)
-        return action[:, :n_rows], value[:, :n_rows]
+        if value is None:
+            return action[:, :n_rows], None
+        return action[:, :n_rows], value.scatter_(1, index, sub_value)[:, :n_rows]
 
     def _agent_major(
         self, observation: torch.Tensor, action_mask: torch.Tensor | None

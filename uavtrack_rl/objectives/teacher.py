@@ -25,6 +25,8 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
+from uavtrack_rl.objectives._terms import total_loss
+
 TEACHER_ACTION = ("agents", "teacher_action")  # what TeacherLabels writes and the replay buffer keeps
 ACTION_MASK = ("agents", "action_mask")
 
@@ -103,7 +105,7 @@ class TeacherMarginLoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         base = self.base(tensordict)
-        own = base["loss"] if "loss" in base.keys() else sum(v for k, v in base.items() if k.startswith("loss_"))
+        own = total_loss(base)
         j_e = large_margin_loss(self._action_values(tensordict), tensordict.get(TEACHER_ACTION),
                                 tensordict.get(ACTION_MASK, None), self.margin)
         teacher = self.weight * j_e

@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDictBase
 
 from uavtrack_rl.algorithms import Algorithm
+from uavtrack_rl.objectives import total_loss
 from uavtrack_rl.objectives.teacher import TEACHER_ACTION
 
 # What the replay buffer keeps of a transition (the info outputs stay out of it).
@@ -101,7 +102,7 @@ class _Loop:
 
     def _gradient_step(self, out: TensorDictBase) -> dict[str, float]:
         """Backward of ``out["loss"]`` (or the sum of its ``loss_*`` terms), clip, Adam; count it."""
-        loss = out["loss"] if "loss" in out.keys() else sum(v for k, v in out.items() if k.startswith("loss_"))
+        loss = total_loss(out)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.algo.loss.parameters(), self.cfg.algo.grad_clip_norm)
