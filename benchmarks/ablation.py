@@ -3,7 +3,9 @@
 Run: ``python benchmarks/ablation.py [--seeds 0 1 2] [--methods zdrl vdn] [--rows ...] [--jobs 2]``;
 ``--table expected --large-eval 8192`` gives the third session's table (the expected-error reward rows,
 each run also evaluated on 8,192 fresh scenarios by ``benchmarks/large_eval.py``); ``--table teacher
---large-eval 8192 --agreement`` the fourth session's (``algo.teacher=planner``).
+--large-eval 8192 --agreement`` the fourth session's (``algo.teacher=planner``), ``--table hint`` the
+sixth session's (``env.obs.planner_hint``; its last row is the project's default, ``recipe=planner_hint``).
+Every row starts from the paper's literal setting (``recipe=paper``) unless it names a recipe.
 Every cell is one training run with the default budget (``preset=quick``) on s_curve, written to
 ``outputs/ablation/<row>/<method>_s<seed>/`` (``results.json``, TensorBoard, checkpoint); a run
 whose ``results.json`` exists is read, not repeated, so the command resumes. Prints a Markdown
@@ -53,7 +55,17 @@ ROWS_TEACHER: list[tuple[str, list[str]]] = [
     ("+expected64_shaping", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32",
                              "env.reward.expected_samples=64", *SHAPED]),
 ]
-TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER}
+# The sixth session's table (``--table hint``): the BS's suggested move in the observation
+# (env.obs.planner_hint=move), alone and with the teacher; the last row is the project's default
+# (``recipe=planner_hint``). Evaluate with ``--large-eval 8192 --agreement``.
+HINT = ["env.obs.planner_hint=move"]
+ROWS_HINT: list[tuple[str, list[str]]] = [
+    ("paper", []),
+    ("hint", HINT),
+    ("hint+teacher", [*HINT, "algo.teacher=planner"]),
+    ("hint+teacher_w10_u32", ["recipe=planner_hint"]),
+]
+TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER, "hint": ROWS_HINT}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),
            ("reward_sum", "reward sum"))
 ROOT = Path("outputs/ablation")
@@ -85,8 +97,11 @@ def run_one(row: str, method: str, seed: int, threads: int, table: str = "cumula
     from uavtrack_rl.envs import compose_config
     from uavtrack_rl.training import Trainer
 
+    extra = overrides_of(row, table)
+    if not any(o.startswith("recipe=") for o in extra):  # every row starts from the paper's literal setting
+        extra = ["recipe=paper", *extra]
     cfg = compose_config([f"algo={method}", "env=s_curve", f"seed={seed}", f"train.threads={threads}",
-                          "train.progress=false", *overrides_of(row, table)])
+                          "train.progress=false", *extra])
     return Trainer(cfg, run_dir).train()
 
 
@@ -100,7 +115,7 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
     parser.add_argument("--table", choices=list(TABLES), default="cumulative",
                         help="cumulative: issue 8's first table; expected: the expected-error reward rows; "
-                             "teacher: the planner-labelled large-margin rows")
+                             "teacher: the planner-labelled large-margin rows; hint: the BS's suggested move")
     parser.add_argument("--rows", nargs="+", default=None, help="default: every row of --table")
     parser.add_argument("--large-eval", type=int, default=0, metavar="N",
                         help="then evaluate every run on N fresh scenarios (benchmarks/large_eval.py)")

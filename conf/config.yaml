@@ -8,7 +8,7 @@ defaults:
   - channel: paper
   - algo: zdrl
   - preset: quick
-  - recipe: null   # optional learning recipe beyond the paper (conf/recipe/)
+  - recipe: planner_hint   # [D] the learning recipe (conf/recipe/): planner_hint (issue 8) | paper (the literal setting) | planner_teacher
 
 seed: 0
 device: cpu

@@ -50,7 +50,7 @@ def _where() -> dict[str, str]:
 
 def rollout_digests(overrides: list[str]) -> dict[str, dict[str, float | str]]:
     """``{key: {"sha256": ..., "sum": ...}}`` of every leaf the env wrote, stacked over the rollout."""
-    env = make_env(compose_config(overrides), num_envs=NUM_ENVS, seed=3)
+    env = make_env(compose_config(["recipe=paper", *overrides]), num_envs=NUM_ENVS, seed=3)  # the paper's env
     actions = torch.Generator().manual_seed(7)
     records: dict[str, list[torch.Tensor]] = {}
 

@@ -359,7 +359,7 @@ def test_statistics_follow_the_stated_rules():
 def test_a_restarted_job_continues_from_its_own_checkpoint(tmp_path):
     from uavtrack_rl.training import run
 
-    overrides = ["algo=vdn", "preset=smoke", "train.threads=1"]
+    overrides = ["algo=vdn", "preset=smoke", "train.threads=1", "recipe=paper"]
     first = run(compose_config(overrides + ["train.max_minutes=0"]), tmp_path)  # stops after one batch
     assert first["batches"] == 1 and (tmp_path / "checkpoint.pt").exists()
     again = run(compose_config(overrides), tmp_path)  # the same job started again (e.g. requeued)

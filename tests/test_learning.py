@@ -1,8 +1,10 @@
 """Learning improves on random with a CI-sized, seeded budget (``preset=ci_learn``, s_curve).
 
-The bar (issues 3 and 6): ZD-RL, VDN, QTRAN and MAPPO each cut the mean evaluation error by at least
-20 % relative to the random policy on the same evaluation scenarios. Pursuit's figure is printed beside them.
-Issue 8's: with the planner as teacher (``recipe=planner_teacher``) ZD-RL beats pursuit on the CI scenario.
+The bar (issues 3 and 6): ZD-RL, VDN, QTRAN and MAPPO as the paper trains them (``recipe=paper``) each
+cut the mean evaluation error by at least 20 % relative to the random policy on the same evaluation
+scenarios. Pursuit's figure is printed beside them. Issue 8's: with the planner as teacher
+(``recipe=planner_teacher``), and with the project's default (``recipe=planner_hint``), ZD-RL beats
+pursuit on the CI scenario.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from uavtrack_rl.training import Trainer
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["zdrl", "vdn", "qtran", "mappo"])
 def test_learning_beats_random_by_20_percent(method, tmp_path):
-    results = Trainer(compose_config([f"algo={method}", "preset=ci_learn"]), tmp_path).train()
+    results = Trainer(compose_config([f"algo={method}", "preset=ci_learn", "recipe=paper"]), tmp_path).train()
     random_err = results["reference"]["random"]["error_m"]
     pursuit_err = results["reference"]["pursuit"]["error_m"]
     learned = results["eval"]["error_m"]
@@ -28,14 +30,15 @@ def test_learning_beats_random_by_20_percent(method, tmp_path):
 @pytest.mark.slow
 def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward(tmp_path):
     """Sanity (issue 8): with a reward whose optimum is known, the default learner (ZD-RL, its
-    defaults: gamma 0.9, N = 8, lr 5e-4) learns to close in on the target. The diagnostic reward
+    defaults: gamma 0.9, N = 8, lr 5e-4; ``recipe=paper``: the default recipe's teacher and hint aim
+    at the paper's objective, the CRLB, not at this reward) learns to close in on the target. The diagnostic reward
     ``env.reward.mode=distance_improvement`` pays the slot's decrease of the UAVs' mean distance to the
     true target (no penalty), so an episode's reward sum is the distance closed; the UAVs see the
     BS's estimate (``env.obs.include_estimate``: without it no policy knows where the target is).
     Bar: at least 80 % of pursuit's gain over random in reward sum. The budget is the CI scenario's
     with 40x the gradient steps (6,400): with ci_learn's own 160 the same learner closes 17 %,
     with 1,600 43 % (the plateau of issue 8 is a shortage of gradient steps)."""
-    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "env.reward.mode=distance_improvement",
+    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "recipe=paper", "env.reward.mode=distance_improvement",
                           "env.reward.violation_penalty=0", "env.obs.include_estimate=true",
                           "train.updates_per_batch=160"])
     results = Trainer(cfg, tmp_path).train()
@@ -61,5 +64,18 @@ def test_zdrl_with_the_planner_teacher_beats_pursuit_on_the_ci_scenario(tmp_path
     ref = results["reference"]
     learned = results["eval"]["error_m"]
     print(f"zdrl + planner teacher: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
+          f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
+    assert learned < ref["pursuit"]["error_m"]
+
+
+@pytest.mark.slow
+def test_zdrl_with_the_project_default_beats_pursuit_on_the_ci_scenario(tmp_path):
+    """Issue 8: the project's default (``recipe=planner_hint``: the BS's suggested move in the
+    observation, the planner teacher, 32 updates per batch) on the CI budget, judged on 1,024
+    evaluation scenarios."""
+    results = Trainer(compose_config(["algo=zdrl", "preset=ci_learn", "train.eval_episodes=1024"]), tmp_path).train()
+    ref = results["reference"]
+    learned = results["eval"]["error_m"]
+    print(f"zdrl, project default: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
           f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
     assert learned < ref["pursuit"]["error_m"]

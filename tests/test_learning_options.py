@@ -59,7 +59,7 @@ def test_buffer_keeps_what_shaping_needs():
 
 
 def test_teammates_observation_is_the_others_relative_positions():
-    cfg = to_structured(compose_config(["env.obs.include_teammates=true"]))
+    cfg = to_structured(compose_config(["recipe=paper", "env.obs.include_teammates=true"]))
     env = make_env(cfg, num_envs=4)
     obs = env.reset().get(("agents", "observation"))
     assert obs.shape[-1] == 6 + 3 * 4
@@ -75,8 +75,8 @@ def test_body_frame_rotates_the_offsets_by_minus_the_heading():
     left): the world offsets rotated by -heading about z, lengths and heights kept, a flight straight
     at the estimate reads (d, 0, dz); the world frame is the default and unchanged."""
     over = ["env.obs.include_estimate=true", "env.obs.include_teammates=true"]
-    world = make_env(to_structured(compose_config(over)), num_envs=8, seed=2)
-    body = make_env(to_structured(compose_config(over + ["env.obs.frame=body"])), num_envs=8, seed=2)
+    world = make_env(to_structured(compose_config(["recipe=paper", *over])), num_envs=8, seed=2)
+    body = make_env(to_structured(compose_config(["recipe=paper", *over, "env.obs.frame=body"])), num_envs=8, seed=2)
     spec = world.full_action_spec["agents", "action"]
     tw, tb = world.reset(), body.reset()
     for _ in range(3):  # after some turns, headings differ between UAVs
@@ -133,7 +133,7 @@ def test_guided_exploration_flies_the_first_scenarios_by_the_planner():
     from uavtrack_rl.algorithms.scripted import PlannerPolicy
     from uavtrack_rl.config import ConfigError, validate_train_config
 
-    cfg = to_structured(compose_config(["algo=zdrl", "algo.guide=planner", "algo.guide_fraction=0.25"]))
+    cfg = to_structured(compose_config(["recipe=paper", "algo=zdrl", "algo.guide=planner", "algo.guide_fraction=0.25"]))
     env = make_env(cfg, num_envs=16, seed=0)
     algo = build_algorithm(env, cfg.algo, total_frames=1000)
     assert isinstance(algo.exploration_policy, GuidedExploration) and algo.exploration_policy.n_guided == 4
@@ -145,7 +145,7 @@ def test_guided_exploration_flies_the_first_scenarios_by_the_planner():
     planned = PlannerPolicy(env)(td.clone())["agents", "action"]
     assert torch.equal(action[:4], planned[:4])
     assert not torch.equal(action[4:], planned[4:])  # random actions elsewhere
-    plain = build_algorithm(env, to_structured(compose_config(["algo=zdrl"])).algo, total_frames=1000)
+    plain = build_algorithm(env, to_structured(compose_config(["recipe=paper", "algo=zdrl"])).algo, total_frames=1000)
     assert not isinstance(plain.exploration_policy, GuidedExploration)
     for key, value in (("algo.guide", "teacher"), ("algo.guide_fraction", "1.5")):
         with pytest.raises(ConfigError, match=key):

@@ -16,7 +16,7 @@ GAMMA, N = 0.9, 3
 
 
 def _setup(method: str = "vdn", *overrides: str, num_envs: int = 2):
-    cfg = to_structured(compose_config([f"algo={method}", "env.episode_slots=5", f"algo.n_steps={N}",
+    cfg = to_structured(compose_config(["recipe=paper", f"algo={method}", "env.episode_slots=5", f"algo.n_steps={N}",
                                         f"algo.gamma={GAMMA}", *overrides]))
     torch.manual_seed(0)
     env = make_env(cfg, num_envs=num_envs, seed=0)
@@ -117,7 +117,7 @@ def test_shaping_on_an_n_step_transition_is_the_sum_of_the_shaped_one_step_rewar
 
 
 def test_the_default_is_one_step_and_stores_no_steps_key():
-    cfg = to_structured(compose_config(["algo=zdrl"]))
+    cfg = to_structured(compose_config(["algo=zdrl", "recipe=paper"]))
     assert cfg.algo.n_steps == 1
     _, env, algo, _ = _setup("zdrl")
     loop = OffPolicyLoop(algo, torch.optim.Adam(algo.loss.parameters()), cfg, {"iterations": 0}, env.device)

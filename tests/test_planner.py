@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from uavtrack_rl.algorithms import PlannerPolicy, PursuitPolicy
+from uavtrack_rl.algorithms import PlannerPolicy, PursuitPolicy, SuggestedMovePolicy
 from uavtrack_rl.config import ConfigError
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.training import RESULTS, Trainer
@@ -16,7 +16,7 @@ from uavtrack_rl.training.evaluation import evaluate
 
 
 def _env(num_envs=8, overrides=(), seed=0):
-    return make_env(compose_config(list(overrides)), num_envs=num_envs, seed=seed)
+    return make_env(compose_config(["recipe=paper", *overrides]), num_envs=num_envs, seed=seed)  # the paper's env
 
 
 # --- the planner ---------------------------------------------------------------------------------
@@ -123,6 +123,42 @@ def test_planner_config_errors():
         from uavtrack_rl.config import to_structured, validate_train_config
 
         validate_train_config(to_structured(compose_config(["algo=planner", "algo.passes=0"])))
+
+
+# --- the planner's suggestion in the observation (env.obs.planner_hint) ---------------------------
+def test_planner_hint_is_the_planners_move_on_every_state():
+    """The hint columns are a one-hot of ``PlannerPolicy``'s move on the same state, at reset and
+    after steps flown by other policies; the columns before them are the plain observation's."""
+    hinted, plain = _env(64, ["env.obs.planner_hint=move"], seed=5), _env(64, seed=5)
+    assert hinted.obs_dim == plain.obs_dim + hinted.n_moves
+    assert hinted.observation_spec["agents", "observation"].shape[-1] == hinted.obs_dim
+    planner, pursuit = PlannerPolicy(hinted), PursuitPolicy(hinted)
+    td, ref = hinted.reset(), plain.reset()
+    for t in range(hinted.cfg.episode_slots):
+        obs = td["agents", "observation"]
+        hint = obs[..., plain.obs_dim:]
+        assert torch.equal(hint.sum(-1), torch.ones_like(hint[..., 0]))  # exactly one suggestion per UAV
+        assert torch.equal(hint.argmax(-1), planner.plan(td))
+        assert torch.equal(obs[..., : plain.obs_dim], ref["agents", "observation"])
+        action = (planner if t % 3 == 0 else pursuit)(td.clone())["agents", "action"]
+        td = hinted.step(td.set(("agents", "action"), action))["next"]
+        ref = plain.step(ref.set(("agents", "action"), action))["next"]
+        assert torch.equal(td["error_m"], ref["error_m"])  # the hint changes no physics
+
+
+def test_suggested_move_policy_flies_the_planner_action_for_action():
+    env = _env(32, ["env.obs.planner_hint=move"], seed=2)
+    _, a = evaluate(PlannerPolicy(env, passes=env.cfg.obs.planner_hint_passes), env, seed=3)
+    _, b = evaluate(SuggestedMovePolicy(env), env, seed=3)
+    assert torch.equal(a["agents", "action"], b["agents", "action"])
+    with pytest.raises(ValueError, match="planner_hint=move"):
+        SuggestedMovePolicy(_env(4))
+
+
+@pytest.mark.parametrize("key,value", [("env.obs.planner_hint", "costs"), ("env.obs.planner_hint_passes", 0)])
+def test_planner_hint_config_errors(key, value):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        _env(4, [f"{key}={value}"])
 
 
 # --- the diagnostic reward modes ------------------------------------------------------------------

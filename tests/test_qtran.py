@@ -397,7 +397,7 @@ def test_qtran_variant_trains_under_smoke(tmp_path):
 
     from uavtrack_rl.training import Trainer
 
-    cfg = compose_config(["algo=qtran", "algo.double_q=true", "algo.soft_update_tau=0.05", "preset=smoke"])
+    cfg = compose_config(["algo=qtran", "algo.double_q=true", "algo.soft_update_tau=0.05", "preset=smoke", "recipe=paper"])
     trainer = Trainer(cfg, tmp_path)
     logged: list[dict[str, float]] = []
     step = trainer.loop._gradient_step  # one gradient step of the off-policy loop, returns its logs

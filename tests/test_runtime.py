@@ -19,7 +19,7 @@ _PROBE = textwrap.dedent("""
         assert keep_freed_memory()
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    cfg = to_structured(compose_config(["algo=zdrl", "env=s_curve"]))
+    cfg = to_structured(compose_config(["algo=zdrl", "env=s_curve", "recipe=paper"]))
     env = make_env(cfg, num_envs=256, seed=0)
     algo = build_algorithm(env, cfg.algo, total_frames=10**6)
     batch = env.rollout(2, algo.exploration_policy).reshape(-1)[:512].select(*BUFFER_KEYS)

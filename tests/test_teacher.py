@@ -113,12 +113,22 @@ def test_the_loss_adds_the_margin_term_to_the_methods_own_loss(method):
 
 def test_config_refuses_what_it_cannot_do():
     base = ["env=s_curve"]
-    for extra, key in ((["algo=mappo", "algo.teacher=planner"], "algo.teacher"),
-                       (["algo=zdrl", "algo.teacher=oracle"], "algo.teacher"),
+    for extra, key in ((["algo=zdrl", "algo.teacher=oracle"], "algo.teacher"),
                        (["algo=zdrl", "algo.teacher=planner", "algo.teacher_weight=-1"], "algo.teacher_weight"),
                        (["algo=zdrl", "algo.teacher=planner", "algo.teacher_margin=-0.5"], "algo.teacher_margin")):
         with pytest.raises(ConfigError, match=key):
             validate_train_config(to_structured(compose_config(base + extra)))
+
+
+def test_methods_without_a_replay_loss_ignore_the_teacher():
+    """The default recipe sets ``algo.teacher=planner``; MAPPO and the references run unchanged."""
+    from uavtrack_rl.algorithms.guided import TeacherLabels
+
+    for name in ("mappo", "pursuit"):
+        cfg, _, algo = _algorithm([f"algo={name}", "algo.teacher=planner"], envs=4)
+        validate_train_config(cfg)
+        assert not isinstance(algo.exploration_policy, TeacherLabels)
+        assert not isinstance(algo.loss, TeacherMarginLoss)
 
 
 def test_a_teacher_run_checkpoints_and_reloads(tmp_path):

@@ -168,7 +168,7 @@ def test_hard_target_update_lands_on_the_kth_finished_episode():
     from uavtrack_rl.config import to_structured
     from uavtrack_rl.envs import make_env
 
-    cfg = to_structured(compose_config(["algo=vdn", "algo.target_update_episodes=3"]))
+    cfg = to_structured(compose_config(["algo=vdn", "algo.target_update_episodes=3", "recipe=paper"]))
     env = make_env(cfg, num_envs=2)
     algo = build_algorithm(env, cfg.algo, total_frames=100)
     online = algo.loss.local_value_network_params
@@ -190,7 +190,7 @@ def test_hard_target_update_lands_on_the_kth_finished_episode():
     ["algo=idqn", "algo.double_q=true"],
 ])
 def test_method_variants_train(overrides, tmp_path):
-    results = Trainer(compose_config(overrides + ["preset=smoke"]), tmp_path).train()
+    results = Trainer(compose_config(overrides + ["preset=smoke", "recipe=paper"]), tmp_path).train()
     assert results["iterations"] == 4 and math.isfinite(results["eval"]["error_m"])
 
 
@@ -204,7 +204,7 @@ def test_double_q_refused_where_the_library_loss_lacks_it(tmp_path):
 def test_every_preset_composes_and_validates(preset):
     from uavtrack_rl.config import to_structured, validate_env_config, validate_train_config
 
-    cfg = to_structured(compose_config([f"preset={preset}"]))
+    cfg = to_structured(compose_config([f"preset={preset}", "recipe=paper"]))
     validate_env_config(cfg.env, cfg.channel)
     validate_train_config(cfg)
     assert cfg.train.total_frames % cfg.train.frames_per_batch == 0  # whole batches, exact frame counts

@@ -24,6 +24,7 @@ YAW_MODES = ("relative", "absolute")
 LOCALIZATIONS = ("tswls", "ml", "tracking")
 SWEEP_MODES = ("retrain", "evaluate")
 OBS_FRAMES = ("world", "body")
+PLANNER_HINTS = ("none", "move")
 GUIDES = ("none", "planner", "pursuit")
 
 #: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
@@ -38,6 +39,8 @@ SPACE_KEYS = {
     "env.obs.include_teammates": "it adds the teammates' positions to every observation",
     "env.obs.include_time": "it adds an entry to every observation",
     "env.obs.frame": "it changes the axes of the estimate and teammate offsets the networks were trained on",
+    "env.obs.planner_hint": "it adds the BS's suggested move to every observation",
+    "env.obs.planner_hint_passes": "it changes which move the BS suggests",
     "env.obs.position_scale": "it rescales the observations the networks were trained on",
     "env.obs.range_scale": "it rescales the observations the networks were trained on",
 }
@@ -189,6 +192,10 @@ class ObsConfig:
     include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
     frame: str = "world"  # [D] axes of the estimate / teammate offsets: world | body (rotated by -heading about z)
+    # [D] extension: the BS's suggested move (none | move: a one-hot over the UAV's U moves, the
+    # CRLB-greedy planner's pick for the BS's last estimate, ALGORITHMS.md 5; envs/planning.py)
+    planner_hint: str = "none"
+    planner_hint_passes: int = 2  # coordinate-descent sweeps of the suggestion (as algo.passes)
     position_scale: float = 1.0e-3  # 1/m
     range_scale: float = 1.0e-3  # 1/m
 
@@ -273,7 +280,8 @@ class AlgoConfig:
     guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
     guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
     # [D] extension (off-policy): none | planner | pursuit labels every collected state with its action, and a
-    # large-margin loss (DQfD, Hester et al. 2018) on the per-UAV values pulls the greedy action toward it
+    # large-margin loss (DQfD, Hester et al. 2018) on the per-UAV values pulls the greedy action toward it;
+    # methods without a replay loss (mappo, ippo and the references) ignore it (the default recipe sets it)
     teacher: str = "none"
     teacher_weight: float = 1.0  # lambda of the margin loss beside the method's own loss (algo.teacher != none)
     teacher_margin: float = 10.0  # l(a_E, a) for a != a_E, in (scaled) reward units
@@ -477,6 +485,10 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
     _check(o.frame in OBS_FRAMES, f"{p}.obs.frame", o.frame, f"must be one of {list(OBS_FRAMES)}")
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
+    _check(o.planner_hint in PLANNER_HINTS, f"{p}.obs.planner_hint", o.planner_hint,
+           f"must be one of {list(PLANNER_HINTS)}")
+    _check(o.planner_hint_passes >= 1, f"{p}.obs.planner_hint_passes", o.planner_hint_passes,
+           "must be >= 1 (coordinate-descent sweeps of the suggestion)")
     loc = env.localization
     _check(loc.name in LOCALIZATIONS, f"{p}.localization.name", loc.name,
            f"must be one of {list(LOCALIZATIONS)} (choose with localization=NAME)")
@@ -511,9 +523,6 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.guide in GUIDES, "algo.guide", a.guide, f"must be one of {list(GUIDES)}")
     _check(0.0 <= a.guide_fraction <= 1.0, "algo.guide_fraction", a.guide_fraction, "must lie in [0, 1]")
     _check(a.teacher in GUIDES, "algo.teacher", a.teacher, f"must be one of {list(GUIDES)}")
-    _check(a.teacher == "none" or a.name in OFF_POLICY_NAMES, "algo.teacher", a.teacher,
-           f"must be none for algo.name={a.name!r}: the margin loss is for the value-based replay learners "
-           f"({', '.join(OFF_POLICY_NAMES)})")
     _check(a.teacher_weight >= 0, "algo.teacher_weight", a.teacher_weight, "must be >= 0")
     _check(a.teacher_margin >= 0, "algo.teacher_margin", a.teacher_margin, "must be >= 0")
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")

@@ -3,6 +3,8 @@
 # trajectory x method (ZD-RL, VDN, IDQN). A policy is trained on each trajectory (retrain only).
 #   python train.py -m +experiment=fig04_trajectories [preset=smoke|quick|paper]
 #   python -m uavtrack_rl.figures fig04_trajectories multirun/fig04_trajectories/<time> --out figures/
+defaults:
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig04_trajectories
   episode_index: 0      # the evaluation scenario every panel draws

@@ -5,6 +5,7 @@
 # observation nor the action space, so both are valid.
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig05_speed
   swept_key: env.trajectory.speed_mps

@@ -4,6 +4,7 @@
 # flown geometry. evaluate: trained at the nominal d = 500 m [D], evaluated at every d.
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 env:
   init:
     mode: distance

@@ -3,6 +3,7 @@
 # ZD-RL, VDN, IDQN. evaluate: trained at the nominal 15 dB [D], evaluated at every SNR.
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 env:
   init:
     mode: distance

@@ -4,6 +4,7 @@
 # unless env.obs.include_time, and then as slot / V: the spaces stay the same).
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig08_duration
   swept_key: env.episode_slots

@@ -3,6 +3,7 @@
 # ablation (paper i/N vs midpoint). N sizes the network: retrain only.
 defaults:
   - override /algo: zdrl
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig09_quantiles
 sweep_mode: retrain

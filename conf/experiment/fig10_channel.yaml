@@ -3,6 +3,7 @@
 # ZD-RL and VDN. Learning curves: retrain only.
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig10_channel
 sweep_mode: retrain

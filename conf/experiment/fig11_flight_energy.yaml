@@ -4,6 +4,7 @@
 # speed changes how far an action flies, not the observation or action space).
 defaults:
   - override /env: c_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 env:
   energy:
     flight_cap_j: 500.0

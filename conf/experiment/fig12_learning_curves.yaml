@@ -3,6 +3,7 @@
 # Table IV is drawn from the same runs (python -m uavtrack_rl.figures table4_complexity DIR).
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: fig12_learning_curves
 sweep_mode: retrain

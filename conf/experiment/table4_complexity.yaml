@@ -3,6 +3,7 @@
 # total time to converge; S-curve, the six methods, five seeds (the same runs as Fig. 12).
 defaults:
   - override /env: s_curve
+  - override /recipe: paper  # the paper's methods as the paper trains them (no project recipe)
 experiment:
   name: table4_complexity
 sweep_mode: retrain

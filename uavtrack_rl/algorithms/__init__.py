@@ -1,6 +1,7 @@
 """Method registry: one builder per algorithm, and the scripted reference policies."""
 
 from uavtrack_rl.algorithms.registry import ALGORITHMS, Algorithm, build_algorithm
-from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
+from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy, SuggestedMovePolicy
 
-__all__ = ["ALGORITHMS", "Algorithm", "build_algorithm", "PlannerPolicy", "PursuitPolicy", "RandomPolicy"]
+__all__ = ["ALGORITHMS", "Algorithm", "build_algorithm", "PlannerPolicy", "PursuitPolicy", "RandomPolicy",
+           "SuggestedMovePolicy"]

@@ -21,6 +21,7 @@ from torchrl.envs import EnvBase
 
 from uavtrack_rl.config import ChannelConfig, EnvConfig, validate_env_config
 from uavtrack_rl.envs.placement import sample_start
+from uavtrack_rl.envs.planning import CRLBPlanner
 from uavtrack_rl.localization import CVCovariance, TrackState, crlb_rmse, tswls
 from uavtrack_rl.localization import init_track, ml_localize, pcrlb_init, pcrlb_step, position_rmse, track_step
 from uavtrack_rl.sim import (
@@ -93,7 +94,8 @@ class UAVTrackingEnv(EnvBase):
     (power, yaw, pitch) action count:
 
     - ``("agents", "observation")`` ``(E, A, obs_dim)``: scaled position, ``cos/sin`` heading, scaled
-      range sum (0 for the active UAV), optional estimate offset and time;
+      range sum (0 for the active UAV), optional estimate and teammate offsets, time and the BS's
+      suggested move (``env.obs.planner_hint``);
     - ``("agents", "action")`` ``(E, A)`` categorical over U (power is the slowest digit),
       ``("agents", "action_mask")`` ``(E, A, U)`` (passive rows allow the first ``n_yaw*n_pitch``);
     - ``"state"`` ``(E, A*obs_dim)``; ``"reward"`` ``(E, 1)`` and ``("agents", "reward")`` ``(E, A, 1)``;
@@ -158,8 +160,11 @@ class UAVTrackingEnv(EnvBase):
         mask[0] = True
         mask[1:, : self.n_moves] = True
         self._action_mask = mask.expand(num_envs, -1, -1)  # a constant view, never written to
+        # env.obs.planner_hint: the BS's CRLB-greedy suggestion, from the same tables as the planner policy
+        self._planner = (CRLBPlanner(self, env_cfg.obs.planner_hint_passes)
+                         if env_cfg.obs.planner_hint != "none" else None)
         self.obs_dim = (6 + 3 * env_cfg.obs.include_estimate + 3 * self.n_passive * env_cfg.obs.include_teammates
-                        + env_cfg.obs.include_time)
+                        + env_cfg.obs.include_time + self.n_moves * (self._planner is not None))
         self._make_specs()
         # Per-scenario state buffers.
         e, a, v = num_envs, self.n_agents, env_cfg.episode_slots
@@ -332,7 +337,10 @@ class UAVTrackingEnv(EnvBase):
 
         Columns: scaled position (3), ``cos``/``sin`` heading (2), scaled range sum (0 for the
         active UAV), then the optional scaled estimate offset (3), teammates' offsets (3 (A-1)) and
-        ``t / V``; each is written into one new buffer (no concatenation of temporaries). With
+        ``t / V``, then with ``env.obs.planner_hint=move`` a one-hot over the ``U`` moves: the
+        planner's pick (``CRLBPlanner.plan_moves`` for the BS's last estimate, from the positions and
+        headings as these columns report them, so it equals ``PlannerPolicy``'s move on the same
+        state); each is written into one new buffer (no concatenation of temporaries). With
         ``env.obs.frame=body`` the offsets are rotated by minus the UAV's heading about z (x ahead,
         y to the left), so "the estimate is to my left" is one coordinate's sign.
         """
@@ -362,6 +370,13 @@ class UAVTrackingEnv(EnvBase):
             offsets[..., 1] = cos * y - sin * x
         if o.include_time:
             out[..., column] = (self._t.to(self.dtype) / self.cfg.episode_slots).unsqueeze(-1)
+            column += 1
+        if self._planner is not None:  # one-hot of the move the BS suggests (read from the columns above)
+            position, heading = self._planner.observed_pose(out)
+            moves = self._planner.plan_moves(position, heading, self._estimate, self._action_mask)
+            hint = out[..., column:column + self.n_moves]
+            hint.zero_()
+            hint.scatter_(-1, moves.unsqueeze(-1), 1.0)
         return out
 
     def _violations(self, target_distance: Tensor) -> Tensor:

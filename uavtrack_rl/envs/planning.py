@@ -1,0 +1,180 @@
+"""The one-step CRLB-greedy planner's core (ALGORITHMS.md 5 **[D]**), batched over scenarios.
+
+Two users share it: the ``planner`` reference policy (:class:`~uavtrack_rl.algorithms.scripted.
+PlannerPolicy`, which adds the tensordict interface and the ``oracle`` option) and the env's
+``env.obs.planner_hint`` observation extension (the BS's suggested move, computed from what the BS
+knows at that slot: the UAVs' reported positions and headings and its own last estimate). It lives
+beside the env because the env needs it; it depends only on the physics (``sim``) and the CRLB
+(``localization``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from uavtrack_rl.localization import crlb_rmse
+from uavtrack_rl.sim import range_variance, step_uavs, wrap_angle
+
+__all__ = ["CRLBPlanner"]
+
+
+class CRLBPlanner:
+    """Picks every UAV's move (yaw x pitch, ``U = n_yaw * n_pitch`` candidates) to minimise the cost
+    of the geometry the UAVs will fly to, for a predicted target position ``s_hat``,
+
+        ``cost(u_0', ..., u_M') = CRLB(s_hat; u_0', u_1..M', sigma^2) + violation_penalty * n_violated``,
+
+    the CRLB RMSE of SPEC 6.2 (``crlb_rmse``) with the ranging variances of the env's noise model
+    (``range_variance``, SPEC 5) at full power, plus the reward's ``violation_penalty``
+    per violated distance constraint (6e-6f: UAV-target and UAV-UAV distances outside
+    ``[l_min_m, l_max_m]``, counted against ``s_hat``). The joint minimum over ``U^A`` moves is
+    approximated by coordinate descent: starting from "hold course" (the move keeping the heading
+    nearest, pitch nearest 0), the UAVs in turn pick their best move given the others' current
+    picks, ``passes`` times over all UAVs. Every candidate position comes from the env's own
+    kinematics (``step_uavs``, eq. 1, with its speed table and altitude floor), so the planner
+    predicts exactly the geometry the env will fly. Masked moves get an infinite cost. Ties go to
+    the lowest move index, so the planner is deterministic. Cost per slot: ``passes * A`` batched
+    CRLB evaluations of ``E * U`` geometries (no Python loop over scenarios).
+
+    Args:
+        env: the :class:`~uavtrack_rl.envs.UAVTrackingEnv` whose grids, speed table, noise and
+            constraint constants it uses (read once, here).
+        passes: coordinate-descent sweeps over the UAVs (>= 1).
+    """
+
+    def __init__(self, env, passes: int = 2):
+        if passes < 1:
+            raise ValueError(f"CRLBPlanner: passes={passes!r} must be >= 1")
+        cfg = env.cfg
+        self.passes = int(passes)
+        self.scale = cfg.obs.position_scale
+        self.dt_s = cfg.kinematics.dt_s
+        self.yaw_mode = cfg.kinematics.yaw_mode
+        self.z_min_m = cfg.kinematics.z_min_m
+        self.noise, self.sensing, self.constraints = cfg.noise, cfg.sensing, cfg.constraints
+        self.penalty = cfg.reward.violation_penalty
+        n_pitch = len(cfg.kinematics.pitch_grid_deg)
+        self.n_moves = env.n_moves
+        moves = torch.arange(self.n_moves, device=env.device)  # move = yaw_idx * n_pitch + pitch_idx (SPEC 10)
+        self.move_yaw = env._yaw_grid[moves // n_pitch]  # (U,) rad
+        self.move_pitch = env._pitch_grid[moves % n_pitch]  # (U,) rad
+        self.move_speed = env._speed_by_pitch[moves % n_pitch]  # (U,) m/s, the env's (capped) speed
+        self.full_power_w = env._power_levels[-1]
+        self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
+
+    # -------------------------------------------------------------- pieces
+    def candidates(self, position: Tensor, heading: Tensor) -> tuple[Tensor, Tensor]:
+        """Every UAV's ``U`` next positions ``(E, A, U, 3)`` m and headings ``(E, A, U)`` rad (eq. 1)."""
+        e, a = heading.shape
+        shape = (e, a, self.n_moves)
+        pos = position.unsqueeze(-2).expand(*shape, 3).contiguous()
+        head = heading.unsqueeze(-1).expand(shape)
+        yaw, pitch, speed = (x.expand(shape) for x in (self.move_yaw, self.move_pitch, self.move_speed))
+        new_pos, new_heading, _ = step_uavs(pos, head, yaw, pitch, speed, self.dt_s, yaw_mode=self.yaw_mode,
+                                            z_min_m=self.z_min_m)
+        return new_pos, new_heading
+
+    def crlb(self, geometry: Tensor, target_distance: Tensor, target: Tensor) -> Tensor:
+        """``(E, K)`` m: CRLB RMSE (SPEC 6.2) of ``K`` geometries ``(E, K, A, 3)`` at full power (SPEC 5).
+
+        ``target_distance`` ``(E, K, A)`` holds ``||u_m - target||`` (m), ``target`` is ``(E, 3)``.
+        """
+        e, k, a, _ = geometry.shape
+        flat = geometry.reshape(e * k, a, 3)
+        d = target_distance.reshape(e * k, a)
+        n = self.noise
+        variance, _ = range_variance(  # SPEC 5, at full power
+            n.model, self.full_power_w, d[:, 0], d[:, 1:], k_ref=n.k_ref, p_ref_w=n.p_ref_w,
+            bandwidth_hz=self.sensing.bandwidth_hz, processing_gain=n.processing_gain,
+            fixed_snr_db=n.fixed_snr_db, noise_dbm=self.sensing.noise_dbm, calib_distance_m=n.calib_distance_m)
+        s = target.unsqueeze(1).expand(e, k, 3).reshape(e * k, 3)
+        return crlb_rmse(s, flat[:, 0], flat[:, 1:], variance).view(e, k)
+
+    def _outside(self, distance: Tensor) -> Tensor:
+        """Distance constraint 6e-6f violated: ``distance`` outside ``[l_min_m, l_max_m]`` (bool)."""
+        c = self.constraints
+        return (distance < c.l_min_m) | (distance > c.l_max_m)
+
+    def cost(self, geometry: Tensor, target: Tensor) -> Tensor:
+        """``(E, K)`` cost of ``K`` candidate geometries ``(E, K, A, 3)`` for the target ``(E, 3)``.
+
+        ``CRLB(target) + violation_penalty * violations`` (SPEC 6.2, 5; 6e-6f: the A UAV-target and
+        the A (A - 1) / 2 UAV-UAV distances), active UAV at full power. The reference form of what
+        :meth:`plan_moves` evaluates incrementally.
+        """
+        a = geometry.shape[-2]
+        d = (geometry - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, K, A)
+        i, j = torch.triu_indices(a, a, offset=1, device=geometry.device)
+        pair = (geometry[..., i, :] - geometry[..., j, :]).norm(dim=-1)  # (E, K, A (A - 1) / 2)
+        violations = self._outside(d).sum(-1) + self._outside(pair).sum(-1)
+        return self.crlb(geometry, d, target) + self.penalty * violations
+
+    def allowed_moves(self, mask: Tensor) -> Tensor:
+        """``(E, A, U)`` which moves each UAV may take: the action mask ``(E, A, n_actions)`` at the
+        moves' actions (the active UAV's at full power)."""
+        e, a, _ = mask.shape
+        offset = torch.zeros(a, dtype=torch.long, device=mask.device)
+        offset[0] = self.full_power
+        moves = torch.arange(self.n_moves, device=mask.device)
+        return mask.gather(-1, (offset.unsqueeze(-1) + moves).expand(e, a, self.n_moves))
+
+    def to_action(self, moves: Tensor) -> Tensor:
+        """``(E, A)`` move indices -> the env's actions (the active UAV at full power); a new tensor."""
+        action = moves.clone()
+        action[..., 0] += self.full_power
+        return action
+
+    def observed_pose(self, observation: Tensor) -> tuple[Tensor, Tensor]:
+        """``(E, A, 3)`` m positions and ``(E, A)`` rad headings as the observation reports them
+        (its first five columns, SPEC 10): what the BS and the planner read."""
+        return observation[..., :3] / self.scale, torch.atan2(observation[..., 4], observation[..., 3])
+
+    # ---------------------------------------------------------------- planning
+    def plan_moves(self, position: Tensor, heading: Tensor, target: Tensor, mask: Tensor,
+                   return_costs: bool = False) -> Tensor | tuple[Tensor, Tensor]:
+        """``(E, A)`` chosen move indices (in ``[0, U)``) by coordinate descent on :meth:`cost`.
+
+        ``position`` ``(E, A, 3)`` m, ``heading`` ``(E, A)`` rad, ``target`` ``(E, 3)`` m (the
+        predicted target), ``mask`` ``(E, A, n_actions)`` the action mask. When UAV m picks, only
+        the distances involving m change: its U candidates' distances to the target and to the
+        other UAVs' current picks are computed, the rest is counted once. ``return_costs``: also
+        ``(E, A, U)`` the last sweep's cost of each UAV's candidate moves given the others' picks
+        at its turn (``inf`` where masked).
+        """
+        cand_pos, cand_heading = self.candidates(position, heading)  # (E, A, U, 3), (E, A, U)
+        cand_d = (cand_pos - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, A, U)
+        e, a, u, _ = cand_pos.shape
+        allowed = self.allowed_moves(mask)  # (E, A, U)
+        turn = wrap_angle(cand_heading - heading.unsqueeze(-1)).abs()
+        hold = torch.where(allowed, turn + self.move_pitch.abs(), math.inf).argmin(-1)  # "hold course" start
+        choice = hold  # (E, A), a new tensor: written in place below
+        rows = torch.arange(e, device=mask.device)
+        plan = cand_pos.gather(2, choice.view(e, a, 1, 1).expand(e, a, 1, 3)).squeeze(2)  # (E, A, 3)
+        plan_d = cand_d.gather(2, choice.unsqueeze(-1)).squeeze(-1)  # (E, A)
+        eye = torch.eye(a, dtype=torch.bool, device=mask.device)
+        costs: list[Tensor] = [None] * a  # the last sweep's (E, U) per UAV
+        for _ in range(self.passes):
+            for m in range(a):
+                # violations not involving m: the others' target distances and their pairs (6e-6f)
+                pair_out = (self._outside((plan.unsqueeze(1) - plan.unsqueeze(2)).norm(dim=-1)) & ~eye).long()
+                target_out = self._outside(plan_d).long()  # (E, A, A), (E, A)
+                fixed = (pair_out.sum((-1, -2)) // 2 - pair_out[:, m].sum(-1)
+                         + target_out.sum(-1) - target_out[:, m])  # (E,)
+                mine = (self._outside(cand_d[:, m]).long()  # (E, U): m's candidates vs the target and the others
+                        + (self._outside((cand_pos[:, m].unsqueeze(2) - plan.unsqueeze(1)).norm(dim=-1))
+                           & ~eye[m]).sum(-1))
+                geometry = plan.unsqueeze(1).expand(e, u, a, 3).clone()  # (E, U, A, 3)
+                geometry[:, :, m] = cand_pos[:, m]
+                distance = plan_d.unsqueeze(1).expand(e, u, a).clone()  # (E, U, A)
+                distance[:, :, m] = cand_d[:, m]
+                cost = self.crlb(geometry, distance, target) + self.penalty * (fixed.unsqueeze(-1) + mine)
+                cost = torch.where(allowed[:, m], cost, math.inf)
+                best = cost.argmin(-1)  # (E,), the first of equal costs
+                costs[m] = cost
+                choice[:, m] = best
+                plan[:, m] = cand_pos[rows, m, best]
+                plan_d[:, m] = cand_d[rows, m, best]
+        return (choice, torch.stack(costs, 1)) if return_costs else choice
