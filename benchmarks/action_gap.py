@@ -64,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     keep_freed_memory()
-    cfg = to_structured(compose_config(args.overrides))
+    cfg = to_structured(compose_config(["recipe=paper", *args.overrides]))
     torch.manual_seed(args.seed)
     env = make_env(cfg, num_envs=args.envs, seed=args.seed)
     pursuit, planner = PursuitPolicy(env), PlannerPolicy(env, passes=cfg.algo.passes)

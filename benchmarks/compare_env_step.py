@@ -66,7 +66,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as workdir:
         other_envs = import_other(args.other.resolve(), Path(workdir))
         # one composed config, handed to both as plain data (each validates it with its own schema)
-        cfg = OmegaConf.create(OmegaConf.to_container(compose_config(args.overrides)))
+        cfg = OmegaConf.create(OmegaConf.to_container(compose_config(["recipe=paper", *args.overrides])))
         envs = {"other": other_envs.make_env(cfg, num_envs=args.num_envs, seed=0),
                 "this": make_env(cfg, num_envs=args.num_envs, seed=0)}
         tds = {name: env.reset() for name, env in envs.items()}

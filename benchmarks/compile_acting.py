@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--algo", default="vdn")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = to_structured(compose_config([f"algo={args.algo}", f"num_envs={args.envs}", "env=s_curve"]))
+    cfg = to_structured(compose_config(["recipe=paper", f"algo={args.algo}", f"num_envs={args.envs}", "env=s_curve"]))
     env = make_env(cfg, num_envs=args.envs, seed=0)
     head = build_algorithm(env, cfg.algo, total_frames=10**6).policy[0].module  # MaskedGreedyHead
     td = env.reset()

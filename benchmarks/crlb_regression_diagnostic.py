@@ -17,7 +17,7 @@ from torchrl.modules import MultiAgentMLP
 from torch import nn
 steps = int(sys.argv[1]); obsx = sys.argv[2] == "1"
 ov = ["env.obs.include_estimate=true", "env.obs.include_teammates=true"] if obsx else []
-cfg = to_structured(compose_config(["algo=vdn"] + ov))
+cfg = to_structured(compose_config(["recipe=paper", "algo=vdn"] + ov))
 env = make_env(cfg, num_envs=256, seed=0)
 rand = build_algorithm(env, to_structured(compose_config(["algo=random"])).algo, 1).policy
 with torch.no_grad():

@@ -40,7 +40,7 @@ def main() -> None:
 
     loops.learning_rewards = shaped  # the off-policy loop looks it up at call time
     torch.set_num_threads(1)
-    cfg = compose_config(["env=s_curve", "env.obs.include_estimate=true", "train.threads=1", "train.progress=false",
+    cfg = compose_config(["recipe=paper", "env=s_curve", "env.obs.include_estimate=true", "train.threads=1", "train.progress=false",
                           *overrides])
     results = Trainer(cfg, out).train()
 

@@ -31,7 +31,7 @@ def _sync(device: str) -> None:
 
 def time_env_step(num_envs: int, device: str, episodes: int, overrides: list[str]) -> float:
     """Median seconds of one ``env.step`` (TorchRL wrapper included) over ``episodes`` x V slots."""
-    env = make_env(compose_config(overrides), num_envs=num_envs, device=device, seed=0)
+    env = make_env(compose_config(["recipe=paper", *overrides]), num_envs=num_envs, device=device, seed=0)
     spec = env.full_action_spec["agents", "action"]
     times = []
     for ep in range(episodes + 1):  # the first episode warms up
@@ -67,7 +67,7 @@ def step_over_tswls(num_envs: int, device: str, steps: int, overrides: list[str]
     does not count the time the thread spends descheduled (with more threads it would miss the
     helpers' share).
     """
-    env = make_env(compose_config(overrides), num_envs=num_envs, device=device, seed=0)
+    env = make_env(compose_config(["recipe=paper", *overrides]), num_envs=num_envs, device=device, seed=0)
     spec = env.full_action_spec["agents", "action"]
     td = env.reset()
     args = tswls_inputs(env)

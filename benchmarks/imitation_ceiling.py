@@ -126,7 +126,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     keep_freed_memory()
     torch.manual_seed(args.seed)
-    cfg = to_structured(compose_config(["env=s_curve", *OBS]))
+    cfg = to_structured(compose_config(["recipe=paper", "env=s_curve", *OBS]))
     env = make_env(cfg, num_envs=args.envs, seed=args.seed)
     planner = PlannerPolicy(env)
 

@@ -84,7 +84,7 @@ def _overrides(env_name: str, estimator: str, extra: list[str]) -> list[str]:
 
 
 def diagnose(env_name: str, estimator: str, policy: str, num_envs: int, seed: int, extra: list[str]) -> dict:
-    env = make_env(compose_config(_overrides(env_name, estimator, extra)), num_envs=num_envs, seed=0)
+    env = make_env(compose_config(["recipe=paper", *_overrides(env_name, estimator, extra)]), num_envs=num_envs, seed=0)
     recorder = _BSRecorder(env)
     torch.manual_seed(seed)  # the random policy draws from the global generator
     _, rollout = evaluate(POLICIES[policy](env), env, seed=seed)
@@ -101,7 +101,7 @@ def step_cost(env_name: str, estimators: list[str], num_envs: int, rounds: int, 
     """Median wall and CPU (this thread's) ms of one ``env.step`` (TorchRL wrapper included) per
     estimator, the estimators interleaved. On a loaded machine the CPU time is the steadier
     figure: the wall time also counts the time slices other processes take."""
-    envs = {n: make_env(compose_config(_overrides(env_name, n, extra)), num_envs=num_envs, seed=0)
+    envs = {n: make_env(compose_config(["recipe=paper", *_overrides(env_name, n, extra)]), num_envs=num_envs, seed=0)
             for n in estimators}
     tds = {n: env.reset() for n, env in envs.items()}
     spec = next(iter(envs.values())).full_action_spec["agents", "action"]

@@ -37,7 +37,7 @@ POLICIES = {
 
 def quality(overrides: list[str], episodes: int, eval_seed: int) -> dict[str, dict[str, float]]:
     """Each policy's evaluation metrics on ``episodes`` fixed scenarios (the trainer's protocol)."""
-    env = make_env(compose_config(overrides), num_envs=episodes, seed=eval_seed)
+    env = make_env(compose_config(["recipe=paper", *overrides]), num_envs=episodes, seed=eval_seed)
     out = {}
     for name, make in POLICIES.items():
         with torch.random.fork_rng():  # as Trainer.reference_policies: the same random actions
@@ -48,7 +48,7 @@ def quality(overrides: list[str], episodes: int, eval_seed: int) -> dict[str, di
 
 def cost(overrides: list[str], num_envs: int, repeats: int) -> dict[str, dict[str, float]]:
     """Milliseconds per call of each policy and of ``env.step``: wall min / median, thread-CPU median."""
-    env = make_env(compose_config(overrides), num_envs=num_envs, seed=0)
+    env = make_env(compose_config(["recipe=paper", *overrides]), num_envs=num_envs, seed=0)
     out = {}
     step_wall, step_cpu = [], []
 

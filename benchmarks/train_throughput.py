@@ -169,7 +169,7 @@ def reference_policies(algo, method: str, eps: float) -> dict[str, Callable]:
 
 
 def bench(method: str, num_envs: int, args) -> dict[str, float]:
-    cfg = to_structured(compose_config([f"algo={method}", f"num_envs={num_envs}", *args.overrides]))
+    cfg = to_structured(compose_config(["recipe=paper", f"algo={method}", f"num_envs={num_envs}", *args.overrides]))
     torch.manual_seed(0)
     env = make_env(cfg, num_envs=num_envs, seed=0)
     algo = build_algorithm(env, cfg.algo, total_frames=10**6)
@@ -223,7 +223,7 @@ def main() -> None:
         head += f" {'greedy ref':>11} {'eps ref':>10}"
     print(head + f" {'ms/update':>9}   (scenario-steps/s; eps = {args.eps})")
     def stepper_of(method: str) -> Callable[[], float]:
-        cfg = to_structured(compose_config([f"algo={method}", *args.overrides]))
+        cfg = to_structured(compose_config(["recipe=paper", f"algo={method}", *args.overrides]))
         torch.manual_seed(0)
         env = make_env(cfg, num_envs=256, seed=0)
         algo = build_algorithm(env, cfg.algo, total_frames=10**6)
