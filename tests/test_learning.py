@@ -72,10 +72,12 @@ def test_zdrl_with_the_planner_teacher_beats_pursuit_on_the_ci_scenario(tmp_path
 def test_zdrl_with_the_project_default_beats_pursuit_on_the_ci_scenario(tmp_path):
     """Issue 8: the project's default (``recipe=planner_hint``: the BS's suggested move in the
     observation, the planner teacher, 32 updates per batch) on the CI budget, judged on 1,024
-    evaluation scenarios."""
+    evaluation scenarios, held to the main job's bar of 0.9 x pursuit. Measured: 30.7 m against
+    pursuit's 37.3 (0.82 x), the planner's 32.1 and random's 72.5 (56 s on a quiet 2-core machine)."""
     results = Trainer(compose_config(["algo=zdrl", "preset=ci_learn", "train.eval_episodes=1024"]), tmp_path).train()
     ref = results["reference"]
     learned = results["eval"]["error_m"]
     print(f"zdrl, project default: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
           f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
     assert learned < ref["pursuit"]["error_m"]
+    assert learned <= 0.9 * ref["pursuit"]["error_m"]
