@@ -37,22 +37,33 @@ _PROBE = textwrap.dedent("""
         start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         losses.append(update())
         faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - start)
-    print(sorted(faults)[len(faults) // 2], repr(losses))
+    print(" ".join(map(str, faults)), "|", repr(losses))
 """)
 
 
-def _probe(mode: str) -> tuple[float, str]:
+def _probe(mode: str) -> tuple[list[int], str]:
+    """One process's page faults of each of ten updates, and its ten losses (repr)."""
     out = subprocess.run([sys.executable, "-c", _PROBE, mode], capture_output=True, text=True, check=True)
-    faults, losses = out.stdout.strip().splitlines()[-1].split(" ", 1)
-    return float(faults), losses
+    faults, losses = out.stdout.strip().splitlines()[-1].split(" | ", 1)
+    return [int(f) for f in faults.split()], losses
+
+
+def _pooled_median(mode: str, processes: int = 3) -> tuple[float, list[str]]:
+    """The median faults per update over ``processes`` processes' ten updates each, and their losses."""
+    probes = [_probe(mode) for _ in range(processes)]
+    faults = sorted(f for per_update, _ in probes for f in per_update)
+    return faults[len(faults) // 2], [losses for _, losses in probes]
 
 
 def test_zdrl_updates_stop_page_faulting_and_compute_the_same_losses():
-    """Faults per update: the median of ten updates, so that a burst outside the allocator during one
-    update does not decide it (once in a CI clone the mean of ten was 245 tuned against 1,846; the
-    medians measure 0 against about 2,100)."""
-    default_faults, default_losses = _probe("default")
-    tuned_faults, tuned_losses = _probe("tuned")
+    """Faults per update: the median over the updates, so that a burst outside the allocator during
+    one update does not decide it (once in a CI clone the mean of ten was 245 tuned against 1,846).
+    glibc's default thresholds adapt to the freed blocks, so a default process's updates vary
+    (per update 0-3,600 faults; one CI clone's process had a median of 160 over its ten, four
+    processes here 701-3,061): each side is the median of 30 updates pooled over three processes."""
+    default_faults, default_losses = _pooled_median("default")
+    tuned_faults, tuned_losses = _pooled_median("tuned")
+    assert len(set(default_losses)) == 1  # every process computes the same ten losses
     # one 4 KiB page per fault: ZD-RL's 5 MiB weight gather alone is 1,280 pages
     assert default_faults > 500  # glibc's defaults: the update's temporaries are faulted in again
     assert tuned_faults < 0.1 * default_faults  # tuned: freed blocks are reused
