@@ -1,52 +1,51 @@
-"""What the teacher's large-margin term costs per gradient step (issue 10, sixth session).
+"""What the teacher's large-margin term costs per gradient update (issue 10, sixth session).
 
-ZD-RL and VDN, batch 512 (one collected step of 512 scenarios of the default recipe's env, the
-taken actions as labels), Adam, 2 threads: the median of 7 alternated rounds of 20 steps with
-``algo.teacher=none`` and ``planner``. ``TeacherMarginLoss`` runs the online network a second time
-for every action's value, so the difference is about one more forward and backward of the per-UAV
-nets. Run: ``python benchmarks/teacher_cost.py``.
+ZD-RL and VDN on the default recipe's env (the BS's suggested move in the observation), with
+``algo.teacher=none`` and ``planner``: one update at batch 512 as the trainer makes it (buffer
+sampling, loss, backward, grad-norm clip, fused Adam; ``train_throughput.update_stepper`` on the
+method's own collected batch, teacher labels kept as the trainer keeps them), the two settings'
+updates taken in rotation (``train_throughput.interleaved_medians``) so that the machine's drift
+hits both alike. ``TeacherMarginLoss`` runs the online network a second time for every action's
+value, so the difference is about one more forward and backward of the per-UAV nets.
+
+Run: ``python benchmarks/teacher_cost.py [--threads 2] [--updates 100]``.
 """
-import time, torch
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from train_throughput import interleaved_medians, update_stepper  # this directory (the script's path)
 from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
-from uavtrack_rl.objectives import total_loss
-from uavtrack_rl.objectives.teacher import TEACHER_ACTION
-torch.set_num_threads(2)
-torch.manual_seed(0)
 from uavtrack_rl.training.runtime import keep_freed_memory
-keep_freed_memory()
+
+NUM_ENVS, BATCH_SIZE = 512, 512
 
 
-def make_step(method: str, teacher: str):
-    cfg = to_structured(compose_config([f"algo={method}", f"algo.teacher={teacher}", "num_envs=512"]))
-    env = make_env(cfg, num_envs=512, seed=0)
-    algo = build_algorithm(env, cfg.algo, 10_000)
-    td = env.step(algo.exploration_policy(env.reset()))
-    if TEACHER_ACTION not in td.keys(True):
-        td.set(TEACHER_ACTION, td.get(("agents", "action")))
-    opt = torch.optim.Adam(algo.loss.parameters(), lr=5e-4)
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--updates", type=int, default=100, help="rotations of the timed updates (median)")
+    parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    keep_freed_memory()
+    for method in args.methods:
+        steppers = {}
+        for teacher in ("none", "planner"):
+            torch.manual_seed(0)
+            cfg = to_structured(compose_config([f"algo={method}", f"algo.teacher={teacher}",
+                                                f"num_envs={NUM_ENVS}", f"train.batch_size={BATCH_SIZE}"]))
+            env = make_env(cfg, num_envs=NUM_ENVS, seed=0)
+            steppers[teacher] = update_stepper(build_algorithm(env, cfg.algo, 10**6), cfg, env, BATCH_SIZE)
+        ms = {name: 1e3 * s for name, s in interleaved_medians(steppers, args.updates).items()}
+        print(f"{method} ms per update: no teacher {ms['none']:.2f}, teacher {ms['planner']:.2f} "
+              f"(+{ms['planner'] - ms['none']:.2f}, x{ms['planner'] / ms['none']:.2f})")
 
-    def step():
-        out = algo.loss(td)
-        opt.zero_grad()
-        total_loss(out).backward()
-        opt.step()
-    return step
 
-
-for method in ("zdrl", "vdn"):
-    steps = {teacher: make_step(method, teacher) for teacher in ("none", "planner")}
-    times = {teacher: [] for teacher in steps}
-    for step in steps.values():
-        for _ in range(10):
-            step()
-    for _ in range(7):  # alternated rounds: the machine's speed drifts
-        for teacher, step in steps.items():
-            t = time.perf_counter()
-            for _ in range(20):
-                step()
-            times[teacher].append((time.perf_counter() - t) / 20 * 1e3)
-    none, planner = (sorted(times[k])[3] for k in ("none", "planner"))
-    print(f"{method} ms per step: no teacher {none:.2f}, teacher {planner:.2f} (+{planner - none:.2f}, "
-          f"x{planner / none:.2f})")
+if __name__ == "__main__":
+    main()

@@ -44,7 +44,7 @@ from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.modules import MaskedQuantileMean
 from uavtrack_rl.objectives import total_loss
-from uavtrack_rl.training.loops import BUFFER_KEYS, learning_rewards
+from uavtrack_rl.training.loops import learning_rewards, replay_rows
 from uavtrack_rl.training.runtime import keep_freed_memory
 
 METHODS = ("zdrl", "vdn", "qmix", "idqn", "qtran")
@@ -126,7 +126,7 @@ def update_stepper(algo, cfg, env, batch_size: int) -> Callable[[], float]:
     """A timed gradient update on replay data collected by the method's policy."""
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), sampler=RandomSampler(),
                                     batch_size=batch_size)
-    buffer.extend(_one_batch(algo, env, batch_size).reshape(-1).select(*BUFFER_KEYS))
+    buffer.extend(replay_rows(_one_batch(algo, env, batch_size)))  # as the trainer stores it
 
     def sample():
         batch = buffer.sample()

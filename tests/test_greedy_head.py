@@ -13,8 +13,8 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import QValueModule
 
-from uavtrack_rl.modules import (GreedyWhereNotExploring, MaskedGreedyHead, QuantileAgentNet, StackedMultiAgentMLP, make_agents_action_spec,
-                                 make_q_policies, make_zdrl_actor)
+from uavtrack_rl.modules import (GreedyWhereNotExploring, MaskedGreedyHead, QuantileAgentNet, StackedMultiAgentMLP,
+                                 make_agents_action_spec, make_q_policies, make_zdrl_actor)
 
 A, U, OBS, ALLOWED = 5, 100, 6, 25
 

@@ -133,11 +133,9 @@ class SuggestedMovePolicy:
     def __init__(self, env):
         if env.cfg.obs.planner_hint != "move":
             raise ValueError(f"SuggestedMovePolicy needs env.obs.planner_hint=move, got {env.cfg.obs.planner_hint!r}")
-        self.n_moves = env.n_moves
-        self.full_power = (len(env.cfg.sensing.power_levels_w) - 1) * env.n_moves
+        self.planner = env._planner  # the env's own CRLBPlanner: its move -> action mapping
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        action = td.get(("agents", "observation"))[..., -self.n_moves:].argmax(-1)
-        action[..., 0] += self.full_power
-        td.set(("agents", "action"), action)
+        moves = td.get(("agents", "observation"))[..., -self.planner.n_moves:].argmax(-1)
+        td.set(("agents", "action"), self.planner.to_action(moves))
         return td

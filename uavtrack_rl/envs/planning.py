@@ -56,12 +56,11 @@ class CRLBPlanner:
         self.z_min_m = cfg.kinematics.z_min_m
         self.noise, self.sensing, self.constraints = cfg.noise, cfg.sensing, cfg.constraints
         self.penalty = cfg.reward.violation_penalty
-        n_pitch = len(cfg.kinematics.pitch_grid_deg)
-        self.n_moves = env.n_moves
-        moves = torch.arange(self.n_moves, device=env.device)  # move = yaw_idx * n_pitch + pitch_idx (SPEC 10)
-        self.move_yaw = env._yaw_grid[moves // n_pitch]  # (U,) rad
-        self.move_pitch = env._pitch_grid[moves % n_pitch]  # (U,) rad
-        self.move_speed = env._speed_by_pitch[moves % n_pitch]  # (U,) m/s, the env's (capped) speed
+        self.n_moves = u = env.n_moves
+        # the env's per-action tables at the first U actions, which are the moves (SPEC 10)
+        self.move_yaw = env._yaw_by_action[:u]  # (U,) rad
+        self.move_pitch = env._pitch_by_action[:u]  # (U,) rad
+        self.move_speed = env._speed_by_action[:u]  # (U,) m/s, the env's (capped) speed
         self.full_power_w = env._power_levels[-1]
         self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
 

@@ -94,6 +94,12 @@ def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
     return td
 
 
+def replay_rows(data: TensorDictBase) -> TensorDictBase:
+    """What the replay buffer keeps of a collected batch, one row per transition: ``BUFFER_KEYS``
+    and whichever ``OPTIONAL_BUFFER_KEYS`` the batch holds (n-step counts, expected costs, teacher labels)."""
+    return data.select(*BUFFER_KEYS).update(data.select(*OPTIONAL_BUFFER_KEYS, strict=False)).reshape(-1)
+
+
 class _Loop:
     """What both loops share: the optimiser step and the iteration counter."""
 
@@ -181,8 +187,7 @@ class OffPolicyLoop(_Loop):
         return finished, logs
 
     def _store(self, data: TensorDictBase) -> None:
-        optional = data.select(*OPTIONAL_BUFFER_KEYS, strict=False)
-        data = data.select(*BUFFER_KEYS).update(optional).reshape(-1)
+        data = replay_rows(data)
         ok = finite_rows(data)
         self.buffer.extend(data[ok] if not ok.all() else data)
 
@@ -227,4 +232,5 @@ class OnPolicyLoop(_Loop):
         return finished, logs
 
 
-__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "STEPS_KEY", "finite_rows", "learning_rewards"]
+__all__ = ["OffPolicyLoop", "OnPolicyLoop", "BUFFER_KEYS", "STEPS_KEY", "finite_rows", "learning_rewards",
+           "replay_rows"]
