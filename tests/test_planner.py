@@ -94,6 +94,36 @@ def test_planner_step_is_the_exact_minimiser_of_its_cost():
     assert torch.equal(costs.argmin(-1), choice)  # every UAV's pick is its cheapest at its turn
 
 
+@pytest.mark.parametrize("noise", ["range_sum", "bistatic", "fixed_snr"])
+def test_planner_turn_costs_are_the_reference_cost_at_every_turn(noise):
+    """Every UAV's candidate costs at its turn equal :meth:`cost` (the non-incremental CRLB + penalty
+    form) of the geometry at that turn: one sweep, so UAVs before it sit at their picks and UAVs
+    after it at "hold course". Covers the active UAV's turn (every ray moves) and the passives'
+    (the others' Fisher sum plus one term), all three noise models and a binding l_min."""
+    env = _env(64, [f"env.noise.model={noise}", "env.constraints.l_min_m=300"])
+    planner = PlannerPolicy(env, passes=1)
+    td = env.reset()
+    for _ in range(4):
+        td = env.step(PursuitPolicy(env)(td))["next"]
+    position, heading = planner.observed_pose(td["agents", "observation"])
+    mask = td["agents", "action_mask"]
+    choice, costs = planner.plan_moves(position, heading, td["estimate"], mask, return_costs=True)
+    cand, cand_heading = planner.candidates(position, heading)
+    allowed = planner.allowed_moves(mask)
+    start = planner.hold_moves(heading, cand_heading, allowed)
+    e, a, u, _ = cand.shape
+    rows = torch.arange(e).unsqueeze(-1)
+    for m in range(a):
+        picks = torch.cat([choice[:, :m], start[:, m:]], 1)  # (E, A): the state at m's turn
+        geometry = cand[rows, torch.arange(a), picks].unsqueeze(1).expand(e, u, a, 3).clone()
+        geometry[:, :, m] = cand[:, m]
+        reference = torch.where(allowed[:, m], planner.cost(geometry, td["estimate"]), math.inf)
+        assert torch.equal(costs[:, m].isinf(), reference.isinf())
+        torch.testing.assert_close(costs[:, m], reference, rtol=1e-6, atol=0)  # float64 sum reordered
+        assert torch.equal(costs[:, m].argmin(-1), reference.argmin(-1))
+    assert (costs[costs.isfinite()] >= env.cfg.reward.violation_penalty).any()  # the penalty term is exercised
+
+
 def test_planner_beats_pursuit_on_crlb_and_oracle_is_no_worse():
     """s_curve, 32 fixed scenarios: pursuit's mean CRLB 21.8 m, the planner's 13.5 m, oracle 11.8 m."""
     env = _env(32, ["env=s_curve"])

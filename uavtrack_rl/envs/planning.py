@@ -16,9 +16,23 @@ import torch
 from torch import Tensor
 
 from uavtrack_rl.localization import crlb_rmse
-from uavtrack_rl.sim import range_variance, step_uavs, wrap_angle
+from uavtrack_rl.localization._linalg import Sym3
+from uavtrack_rl.localization.crlb import (
+    crlb_from_information,
+    inverse_variance_rows,
+    jacobian_rows,
+    unit_rows,
+)
+from uavtrack_rl.sim import distance, range_variance, step_uavs, wrap_angle
 
 __all__ = ["CRLBPlanner"]
+
+
+def _fisher(jac: list[Tensor], inv_var: Tensor, reduce) -> tuple[Tensor, ...]:
+    """The six distinct entries ``reduce(w g_i g_j)`` of ``J`` (SPEC 6.2) from Jacobian rows ``g`` and
+    weights ``w = 1 / sigma^2`` of one shape (``reduce`` sums receivers, or keeps one's term)."""
+    wj = [inv_var * g for g in jac]
+    return tuple(reduce(wj[i] * jac[j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))
 
 
 class CRLBPlanner:
@@ -92,6 +106,46 @@ class CRLBPlanner:
         s = target.unsqueeze(1).expand(e, k, 3).reshape(e * k, 3)
         return crlb_rmse(s, flat[:, 0], flat[:, 1:], variance).view(e, k)
 
+    def _variance(self, d0: Tensor, dm: Tensor) -> Tensor:
+        """SPEC 5 ranging variances (m^2) at full power, in float64, for active-target ``d0`` and
+        passive-target ``dm`` distances (m; ``d0`` one dim fewer than ``dm``, as
+        :func:`range_variance` broadcasts)."""
+        n = self.noise
+        return range_variance(
+            n.model, self.full_power_w, d0, dm, k_ref=n.k_ref, p_ref_w=n.p_ref_w,
+            bandwidth_hz=self.sensing.bandwidth_hz, processing_gain=n.processing_gain,
+            fixed_snr_db=n.fixed_snr_db, noise_dbm=self.sensing.noise_dbm, calib_distance_m=n.calib_distance_m,
+            with_snr=False)[0].to(torch.float64, memory_format=torch.contiguous_format, copy=True)
+
+    def turn_crlb(self, m: int, s: Tensor, plan: Tensor, plan_d: Tensor, cand: Tensor, cand_d: Tensor) -> Tensor:
+        """``(E, U)`` m: :meth:`crlb` of the ``U`` geometries in which UAV ``m`` flies to its
+        candidates and the others keep their current picks, all in float64 coordinate rows:
+        ``s`` ``(3, E, 1)`` the target, ``plan`` ``(3, E, A)`` the picks, ``cand`` ``(3, E, U)``
+        UAV ``m``'s candidates; ``plan_d`` ``(E, A)`` and ``cand_d`` ``(E, U)`` (float32) their
+        target distances.
+
+        The formulas of :func:`crlb_rmse` (its row functions), but what does not depend on ``m``'s
+        candidate is computed once per scenario: for the active UAV the receivers' rays, for a
+        passive UAV the other receivers' whole Fisher sum, to which each candidate adds its own
+        term. That reorders the float64 Fisher sum, so the result can differ from :meth:`crlb` in
+        the last bits of float64 (so rarely in float32); ``tests/test_planner.py`` holds them
+        together.
+        """
+        to_rx = (s - plan[..., 1:]).unbind(0)  # 3 x (E, M): the picked receivers' rays s - u_m
+        if m == 0:  # the transmitter moves: every ray s - u_0 and every variance changes
+            jac = jacobian_rows(unit_rows(s - cand).unsqueeze(2), [t.unsqueeze(-1) for t in to_rx])  # 3 x (E, M, U)
+            inv_var = inverse_variance_rows(self._variance(cand_d.unsqueeze(1), plan_d[:, 1:].unsqueeze(-1)))
+            info = _fisher(jac, inv_var, lambda x: x.sum(1))  # 6 x (E, U)
+            return crlb_from_information(Sym3(*info)).to(plan_d.dtype)
+        # receiver r = m - 1 moves: J = (the other receivers' sum, once per scenario) + its own term
+        unit_tx = unit_rows(s[..., 0] - plan[..., 0]).unsqueeze(-1)  # (3, E, 1)
+        inv_var = inverse_variance_rows(self._variance(plan_d[:, 0], plan_d[:, 1:]))  # (E, M)
+        inv_var[:, m - 1] = 0.0  # receiver r's current pick leaves the others' sum
+        others = _fisher(jacobian_rows(unit_tx, to_rx), inv_var, lambda x: x.sum(-1, keepdim=True))  # 6 x (E, 1)
+        mine = _fisher(jacobian_rows(unit_tx, (s - cand).unbind(0)),
+                       inverse_variance_rows(self._variance(plan_d[:, 0], cand_d)), lambda x: x)  # 6 x (E, U)
+        return crlb_from_information(Sym3(*(torch.add(o, x, out=x) for o, x in zip(others, mine)))).to(plan_d.dtype)
+
     def _outside(self, distance: Tensor) -> Tensor:
         """Distance constraint 6e-6f violated: ``distance`` outside ``[l_min_m, l_max_m]`` (bool)."""
         c = self.constraints
@@ -107,7 +161,7 @@ class CRLBPlanner:
         a = geometry.shape[-2]
         d = (geometry - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, K, A)
         i, j = torch.triu_indices(a, a, offset=1, device=geometry.device)
-        pair = (geometry[..., i, :] - geometry[..., j, :]).norm(dim=-1)  # (E, K, A (A - 1) / 2)
+        pair = distance(geometry[..., i, :], geometry[..., j, :])  # (E, K, A (A - 1) / 2), as the env counts
         violations = self._outside(d).sum(-1) + self._outside(pair).sum(-1)
         return self.crlb(geometry, d, target) + self.penalty * violations
 
@@ -119,6 +173,12 @@ class CRLBPlanner:
         offset[0] = self.full_power
         moves = torch.arange(self.n_moves, device=mask.device)
         return mask.gather(-1, (offset.unsqueeze(-1) + moves).expand(e, a, self.n_moves))
+
+    def hold_moves(self, heading: Tensor, cand_heading: Tensor, allowed: Tensor) -> Tensor:
+        """``(E, A)`` the coordinate descent's start: each UAV's allowed move that keeps its heading
+        ``(E, A)`` nearest, pitch nearest 0 ("hold course"), from :meth:`candidates`' headings."""
+        turn = wrap_angle(cand_heading - heading.unsqueeze(-1)).abs()
+        return torch.where(allowed, turn + self.move_pitch.abs(), math.inf).argmin(-1)
 
     def to_action(self, moves: Tensor) -> Tensor:
         """``(E, A)`` move indices -> the env's actions (the active UAV at full power); a new tensor."""
@@ -147,29 +207,28 @@ class CRLBPlanner:
         cand_d = (cand_pos - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, A, U)
         e, a, u, _ = cand_pos.shape
         allowed = self.allowed_moves(mask)  # (E, A, U)
-        turn = wrap_angle(cand_heading - heading.unsqueeze(-1)).abs()
-        hold = torch.where(allowed, turn + self.move_pitch.abs(), math.inf).argmin(-1)  # "hold course" start
-        choice = hold  # (E, A), a new tensor: written in place below
+        choice = self.hold_moves(heading, cand_heading, allowed)  # (E, A), a new tensor: written in place below
         rows = torch.arange(e, device=mask.device)
         plan = cand_pos.gather(2, choice.view(e, a, 1, 1).expand(e, a, 1, 3)).squeeze(2)  # (E, A, 3)
         plan_d = cand_d.gather(2, choice.unsqueeze(-1)).squeeze(-1)  # (E, A)
-        eye = torch.eye(a, dtype=torch.bool, device=mask.device)
+        others = [torch.tensor([k for k in range(a) if k != m], device=mask.device) for m in range(a)]
+        i, j = torch.triu_indices(a - 1, a - 1, offset=1, device=mask.device)  # pairs among the others
+        cand_soa = cand_pos.permute(3, 0, 1, 2)  # (3, E, A, U): coordinate rows, the moves innermost
+        cand64 = cand_soa.to(torch.float64, memory_format=torch.contiguous_format)  # exact; the CRLB works in float64
+        cand_soa = cand_soa.contiguous()
+        s = target.T.to(torch.float64).unsqueeze(-1)  # (3, E, 1)
         costs: list[Tensor] = [None] * a  # the last sweep's (E, U) per UAV
         for _ in range(self.passes):
             for m in range(a):
                 # violations not involving m: the others' target distances and their pairs (6e-6f)
-                pair_out = (self._outside((plan.unsqueeze(1) - plan.unsqueeze(2)).norm(dim=-1)) & ~eye).long()
-                target_out = self._outside(plan_d).long()  # (E, A, A), (E, A)
-                fixed = (pair_out.sum((-1, -2)) // 2 - pair_out[:, m].sum(-1)
-                         + target_out.sum(-1) - target_out[:, m])  # (E,)
+                plan_o = plan.index_select(1, others[m])  # (E, A - 1, 3)
+                fixed = (self._outside(plan_d.index_select(1, others[m])).sum(-1)
+                         + self._outside(distance(plan_o.index_select(1, i), plan_o.index_select(1, j))).sum(-1))
                 mine = (self._outside(cand_d[:, m]).long()  # (E, U): m's candidates vs the target and the others
-                        + (self._outside((cand_pos[:, m].unsqueeze(2) - plan.unsqueeze(1)).norm(dim=-1))
-                           & ~eye[m]).sum(-1))
-                geometry = plan.unsqueeze(1).expand(e, u, a, 3).clone()  # (E, U, A, 3)
-                geometry[:, :, m] = cand_pos[:, m]
-                distance = plan_d.unsqueeze(1).expand(e, u, a).clone()  # (E, U, A)
-                distance[:, :, m] = cand_d[:, m]
-                cost = self.crlb(geometry, distance, target) + self.penalty * (fixed.unsqueeze(-1) + mine)
+                        + self._outside(distance(cand_soa[:, :, m].unsqueeze(-2), plan_o.permute(2, 0, 1).unsqueeze(-1),
+                                                 dim=0)).sum(-2))
+                crlb = self.turn_crlb(m, s, plan.permute(2, 0, 1).to(torch.float64), plan_d, cand64[:, :, m], cand_d[:, m])
+                cost = crlb + self.penalty * (fixed.unsqueeze(-1) + mine)
                 cost = torch.where(allowed[:, m], cost, math.inf)
                 best = cost.argmin(-1)  # (E,), the first of equal costs
                 costs[m] = cost

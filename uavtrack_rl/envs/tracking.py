@@ -27,6 +27,7 @@ from uavtrack_rl.localization import init_track, ml_localize, pcrlb_init, pcrlb_
 from uavtrack_rl.sim import (
     bs_link,
     capped_speed,
+    distance,
     flight_energy,
     make_trajectory,
     range_variance,
@@ -37,13 +38,6 @@ from uavtrack_rl.sim import (
 _DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
 _DB_TO_NEPER = math.log(10.0) / 10.0  # 10^(x/10) = exp(x * this)
 _REWARD_SEED_OFFSET = 0x5EED  # the expected-error reward's generator: seed + this
-
-
-def _distance(a: Tensor, b: Tensor) -> Tensor:
-    """Euclidean distance over the last axis (``sqrt`` of a sum of squares: cheaper than ``norm`` here),
-    one coordinate at a time: a broadcast over a size-3 inner dim is twice as slow on CPU (E = 4096)."""
-    sq = [(a[..., i] - b[..., i]).square_() for i in range(3)]
-    return (sq[0] + sq[1]).add_(sq[2]).sqrt_()
 
 
 @contextlib.contextmanager
@@ -288,7 +282,7 @@ class UAVTrackingEnv(EnvBase):
         too_few = (~outage).sum(dim=-1) < 4
         if previous is not None and track.shape[-1] == 0:  # a filter keeps its prediction instead
             estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
-        error = _distance(estimate, target)
+        error = distance(estimate, target)
         crlb = crlb_rmse(target, active, passive, variance)
         # range_sum and bistatic noise: sigma^2 proportional to 1/p0, so the CRLB scales as p0^-1/2 (SPEC 5).
         crlb_full = crlb if noise.model == "fixed_snr" else crlb * (power_w / self._power_levels.max()).sqrt()
@@ -437,8 +431,8 @@ class UAVTrackingEnv(EnvBase):
                 distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
                 min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
             # Slot 0 is sensed at full power so the BS has a first estimate (SPEC 6.4 fallback).
-            full_power, distance = self._power_levels[-1].expand(idx.numel()), _distance(pos, path[:, :1])
-            meas = self._measure(pos, path[:, 0], full_power, None, distance)
+            full_power, start_d = self._power_levels[-1].expand(idx.numel()), distance(pos, path[:, :1])
+            meas = self._measure(pos, path[:, 0], full_power, None, start_d)
             # Out-of-place writes: tensors handed out by earlier steps must not change.
             self._target_path = _put(self._target_path, idx, path)
             self._uav_pos = _put(self._uav_pos, idx, pos)
@@ -448,13 +442,13 @@ class UAVTrackingEnv(EnvBase):
             self._range_sums = _put(self._range_sums, idx, meas.range_sums)
             if cfg.reward.expected_samples:
                 self._expected_cost_full = _put(self._expected_cost_full, idx, self._expected_error(
-                    pos, path[:, 0], full_power, None, distance))
+                    pos, path[:, 0], full_power, None, start_d))
             self._last = meas if self._last is None else Measurement(
                 *[_put(old, idx, new) for old, new in zip(self._last, meas)])
         target = self._current_target()
         zeros = torch.zeros(e, device=self.device, dtype=self.dtype)
         terminated = torch.zeros(e, 1, dtype=torch.bool, device=self.device)
-        violations = self._violations(_distance(self._uav_pos, target.unsqueeze(1)))
+        violations = self._violations(distance(self._uav_pos, target.unsqueeze(1)))
         return self._output(self._last, target, violations, zeros,
                             zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
 
@@ -482,7 +476,7 @@ class UAVTrackingEnv(EnvBase):
         cfg, kin = self.cfg, self.cfg.kinematics
         action = tensordict.get(("agents", "action")).long()
         if cfg.reward.mode == "distance_improvement":  # the diagnostic reward needs the slot's start
-            start_distance = _distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
+            start_distance = distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
         flat = action.reshape(-1)  # power is the slowest digit (SPEC 10), moot for the passive UAVs
         yaw, pitch, speed, flight_j = (table.index_select(0, flat).view(action.shape) for table in (
             self._yaw_by_action, self._pitch_by_action, self._speed_by_action, self._flight_j_by_action))
@@ -492,7 +486,7 @@ class UAVTrackingEnv(EnvBase):
             z_min_m=kin.z_min_m)
         self._t = (self._t + 1).clamp_max(cfg.episode_slots)
         target = self._current_target()
-        target_distance = _distance(self._uav_pos, target.unsqueeze(1))  # (E, A)
+        target_distance = distance(self._uav_pos, target.unsqueeze(1))  # (E, A)
         previous = self._estimate
         meas = self._measure(self._uav_pos, target, power_w, previous, target_distance)
         self._estimate = meas.estimate

@@ -16,7 +16,17 @@ from torch import Tensor
 from ._linalg import Sym3, receiver_rows, sqrt_pos, sym3_adjugate, wdot
 from .estimator import MIN_DISTANCE_M, MIN_VARIANCE_M2
 
-__all__ = ["DEFAULT_MAX_RMSE_M", "crlb_rmse", "fisher_information", "range_sum_jacobian"]
+__all__ = [
+    "DEFAULT_MAX_RMSE_M",
+    "crlb_from_information",
+    "crlb_from_rows",
+    "crlb_rmse",
+    "fisher_information",
+    "inverse_variance_rows",
+    "jacobian_rows",
+    "range_sum_jacobian",
+    "unit_rows",
+]
 
 #: Cap (m) returned by `crlb_rmse` where the Fisher information is singular (coplanar geometry,
 #: coincident UAVs): the bound is then infinite, and the cap keeps logs and means finite.
@@ -97,20 +107,51 @@ def crlb_rmse(
     work = compute_dtype or out_dtype
     # structure-of-arrays layout, see `._linalg`: rows g_m per coordinate, (M, E) each
     s = target.to(work)
-    to_tx = receiver_rows(s - transmitter.to(work), work)  # (3, E)
-    unit_tx = to_tx * (to_tx * to_tx).sum(dim=0).clamp_min(MIN_DISTANCE_M**2).rsqrt()
+    unit_tx = unit_rows(receiver_rows(s - transmitter.to(work), work))  # (3, E)
     to_rx = [torch.sub(s[:, i], receiver_rows(receivers[:, :, i], work)) for i in range(3)]
+    jac = jacobian_rows(unit_tx, to_rx)
+    inv_var = inverse_variance_rows(receiver_rows(range_variances, work))
+    return crlb_from_rows(jac, inv_var, max_rmse_m=max_rmse_m).to(out_dtype)
+
+
+def unit_rows(to: Tensor) -> Tensor:
+    """``to / ||to||`` for ``(3, ...)`` coordinate rows (the norm over dim 0, floored at
+    ``MIN_DISTANCE_M``): the transmitter's unit vector ``(s - u_0)/||s - u_0||`` of ``g_m``."""
+    return to * (to * to).sum(dim=0).clamp_min(MIN_DISTANCE_M**2).rsqrt()
+
+
+def jacobian_rows(unit_tx: Tensor | list[Tensor], to_rx: list[Tensor]) -> list[Tensor]:
+    """The rows ``g_m = unit_tx + to_rx / ||to_rx||`` (SPEC 6.2) per coordinate, from the three
+    coordinates of ``unit_tx`` and of ``to_rx = s - u_m``; the shapes broadcast (``(M, E)`` in
+    :func:`crlb_rmse`, a fixed ``(M, E, 1)`` or varying ``(E, K)`` part for the CRLB planner)."""
     inv_dm = torch.addcmul(torch.addcmul(to_rx[0] * to_rx[0], to_rx[1], to_rx[1]),
                            to_rx[2], to_rx[2]).clamp_min_(MIN_DISTANCE_M**2).rsqrt_()
-    jac = [torch.addcmul(unit_tx[i], to_rx[i], inv_dm) for i in range(3)]  # g_m (SPEC 6.2)
-    inv_var = receiver_rows(range_variances, work).clamp_min_(MIN_VARIANCE_M2).reciprocal_()
+    return [torch.addcmul(unit_tx[i], to_rx[i], inv_dm) for i in range(3)]
+
+
+def inverse_variance_rows(variance: Tensor) -> Tensor:
+    """``1 / sigma_m^2`` with the variance floored at ``MIN_VARIANCE_M2``; overwrites ``variance``,
+    a fresh tensor of the working dtype."""
+    return variance.clamp_min_(MIN_VARIANCE_M2).reciprocal_()
+
+
+def crlb_from_rows(jac: list[Tensor], inv_var: Tensor, *, max_rmse_m: float = DEFAULT_MAX_RMSE_M) -> Tensor:
+    """``sqrt(trace(J^-1))`` from the Jacobian rows (three ``(M, N)`` tensors) and ``1 / sigma_m^2``
+    ``(M, N)``: ``J = sum_m g_m g_m^T / sigma_m^2`` summed over dim 0; ``(N,)`` in the rows' dtype
+    (the tail of :func:`crlb_rmse`)."""
     wj = [inv_var * g for g in jac]
-    info = Sym3(wdot(wj[0], jac[0]), wdot(wj[0], jac[1]), wdot(wj[0], jac[2]),
-                wdot(wj[1], jac[1]), wdot(wj[1], jac[2]), wdot(wj[2], jac[2]))
+    return crlb_from_information(Sym3(wdot(wj[0], jac[0]), wdot(wj[0], jac[1]), wdot(wj[0], jac[2]),
+                                      wdot(wj[1], jac[1]), wdot(wj[1], jac[2]), wdot(wj[2], jac[2])),
+                                 max_rmse_m=max_rmse_m)
+
+
+def crlb_from_information(info: Sym3, *, max_rmse_m: float = DEFAULT_MAX_RMSE_M) -> Tensor:
+    """``sqrt(trace(J^-1))`` of the Fisher information's six entries (any common shape), the cap
+    ``max_rmse_m`` where ``J`` is singular, the bound exceeds it or the entries are not finite."""
     adj, det = sym3_adjugate(info)
     trace_inv = adj.diagonal_sum() / det  # trace(J^-1) = trace(adj J) / det J
     cap_sq = max_rmse_m * max_rmse_m
     # NaN compares False: singular, negative (rounding) or non-finite -> the cap
     valid = (det > 0) & (trace_inv > 0) & (trace_inv < cap_sq)
     trace_inv = torch.where(valid, trace_inv, cap_sq)
-    return sqrt_pos(trace_inv, MIN_DISTANCE_M).to(out_dtype)
+    return sqrt_pos(trace_inv, MIN_DISTANCE_M)

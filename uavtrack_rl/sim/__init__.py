@@ -12,7 +12,7 @@ from uavtrack_rl.sim.channel import (
     outage_snr_threshold_db,
 )
 from uavtrack_rl.sim.energy import capped_speed, flight_energy, flight_power
-from uavtrack_rl.sim.kinematics import YAW_MODES, direction_vector, step_uavs, wrap_angle
+from uavtrack_rl.sim.kinematics import YAW_MODES, direction_vector, distance, step_uavs, wrap_angle
 from uavtrack_rl.sim.ranging import (
     NOISE_MODELS,
     bistatic_calibration,
@@ -42,6 +42,7 @@ __all__ = [
     "c_curve_trajectory",
     "capped_speed",
     "direction_vector",
+    "distance",
     "elevation_deg",
     "flight_energy",
     "flight_power",

@@ -12,7 +12,7 @@ import math
 import torch
 from torch import Tensor
 
-__all__ = ["YAW_MODES", "direction_vector", "step_uavs", "wrap_angle"]
+__all__ = ["YAW_MODES", "direction_vector", "distance", "step_uavs", "wrap_angle"]
 
 YAW_MODES = ("relative", "absolute")
 _TWO_PI = 2.0 * math.pi
@@ -37,6 +37,16 @@ def _pi_bounds(dtype: torch.dtype) -> tuple[float, float]:
     if float(pi) >= math.pi:
         pi = torch.nextafter(pi, torch.zeros_like(pi))
     return -float(pi), float(pi)
+
+
+def distance(a: Tensor, b: Tensor, dim: int = -1) -> Tensor:
+    """Euclidean distance (m) over the coordinate axis ``dim`` (size 3), broadcasting ``a`` against
+    ``b``: ``sqrt`` of a sum of squares one coordinate at a time (cheaper than ``norm`` here: a
+    broadcast over a size-3 inner dim is about twice as slow on CPU at E = 4096). The env's distances
+    (constraints 6e-6f, the error) and the planner's UAV-UAV distances use it, so both count
+    violations alike; the values do not depend on which axis holds the coordinates."""
+    sq = [(a.select(dim, i) - b.select(dim, i)).square_() for i in range(3)]
+    return (sq[0] + sq[1]).add_(sq[2]).sqrt_()
 
 
 def direction_vector(yaw: Tensor, pitch: Tensor) -> Tensor:

@@ -109,7 +109,8 @@ def range_variance(
     noise_dbm: float = -95.0,
     calib_distance_m: float = 100.0,
     c_mps: float = 3e8,
-) -> tuple[Tensor, Tensor]:
+    with_snr: bool = True,
+) -> tuple[Tensor, Tensor | None]:
     """Range-sum noise variance ``sigma_m^2`` (m^2) and the per-passive SNR (dB), SPEC 5 [D].
 
     Models (config ``noise.model``):
@@ -136,6 +137,7 @@ def range_variance(
         noise_dbm: receiver noise ``eps^2`` (dBm).
         calib_distance_m: calibration distance of ``bistatic`` (m).
         c_mps: speed of light (m/s).
+        with_snr: ``False`` skips the SNR (returned as ``None``), for callers that need the variance only.
 
     Returns:
         ``(variance (E, M) m^2, snr_db (E, M))``.
@@ -144,17 +146,17 @@ def range_variance(
     if model == "range_sum":
         range_sum = _per_scenario(d0, dm) + dm  # eq. 2
         variance = (k_ref * p_ref_w) / _per_scenario(p0_w, dm) * range_sum.square()
-        snr_db = 10.0 * torch.log10((c_toa / processing_gain) / variance)
+        snr_db = 10.0 * torch.log10((c_toa / processing_gain) / variance) if with_snr else None
     elif model == "bistatic":
         beta0_x2 = bistatic_calibration(k_ref=k_ref, p_ref_w=p_ref_w, bandwidth_hz=bandwidth_hz,
                                         processing_gain=processing_gain, noise_dbm=noise_dbm,
                                         calib_distance_m=calib_distance_m, c_mps=c_mps)
         snr = sensing_snr(p0_w, d0, dm, beta0_x2=beta0_x2, noise_dbm=noise_dbm)  # eq. 4
         variance = (c_toa / processing_gain) / snr
-        snr_db = 10.0 * torch.log10(snr)
+        snr_db = 10.0 * torch.log10(snr) if with_snr else None
     elif model == "fixed_snr":
         variance = torch.full_like(dm, c_toa / (processing_gain * 10.0 ** (fixed_snr_db / 10.0)))
-        snr_db = torch.full_like(dm, fixed_snr_db)
+        snr_db = torch.full_like(dm, fixed_snr_db) if with_snr else None
     else:
         raise ValueError(f"noise.model={model!r} is not allowed; choose one of {NOISE_MODELS}")
     return variance, snr_db
