@@ -13,7 +13,8 @@ from uavtrack_rl.algorithms.guided import TEACHER_ACTION
 from uavtrack_rl.algorithms.scripted import PlannerPolicy
 from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
 from uavtrack_rl.envs import compose_config, make_env
-from uavtrack_rl.objectives import TeacherMarginLoss, large_margin_loss
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
+from uavtrack_rl.objectives import TeacherMarginLoss, large_margin_loss, online_action_values
 from uavtrack_rl.training.loops import OffPolicyLoop
 
 OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
@@ -109,6 +110,48 @@ def test_the_loss_adds_the_margin_term_to_the_methods_own_loss(method):
     assert torch.equal(masked.argmax(-1), greedy)
     out["loss"].backward()  # gradients reach the online value network
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in algo.loss.base.parameters())
+
+
+@pytest.mark.parametrize("method", ["zdrl", "vdn", "qmix", "idqn"])
+def test_the_teacher_term_shares_the_methods_body_pass(monkeypatch, method):
+    """The margin term ranks the values the method's own forward computes (ZD-RL hands them out,
+    TorchRL's QMixerLoss / DQNLoss's first network call is kept by a hook): one fewer forward with
+    gradients through the agents' network than a separate pass, the same values, the same loss and,
+    up to the order of the gradient sums, the same gradients."""
+    torch.manual_seed(0)
+    cfg, env, algo = _algorithm([f"algo={method}", "algo.teacher=planner", "algo.teacher_weight=2.5",
+                                 "algo.teacher_margin=4", *OBS])
+    loop = OffPolicyLoop(algo, torch.optim.Adam(algo.loss.parameters()), cfg, {"iterations": 0},
+                         torch.device("cpu"))
+    loop._store(_collect(env, algo.exploration_policy, 16 * 8))
+    batch = loop.buffer.sample(64)
+    if algo.prepare_batch is not None:
+        batch = algo.prepare_batch(batch)
+    shared = algo.loss
+    separate = TeacherMarginLoss(shared.base, 2.5, 4.0, action_values=online_action_values(shared.base))
+    assert shared._shared is not None and separate._shared is None
+    passes = []
+    hidden = StackedMultiAgentMLP.hidden
+    monkeypatch.setattr(StackedMultiAgentMLP, "hidden",
+                        lambda net, *a, **k: passes.append(torch.is_grad_enabled()) or hidden(net, *a, **k))
+    results = []
+    for loss in (shared, separate):
+        passes.clear()
+        shared.base.zero_grad(set_to_none=True)
+        out = loss(batch.clone())
+        out["loss"].backward()
+        results.append((out, sum(passes), {n: p.grad.clone() for n, p in shared.base.named_parameters()
+                                            if p.grad is not None}))
+    (out_s, passes_s, grad_s), (out_2, passes_2, grad_2) = results
+    assert passes_s == passes_2 - 1 >= 1
+    for key in ("loss", "loss_value", "loss_teacher"):
+        assert torch.equal(out_s[key].detach(), out_2[key].detach())
+    assert grad_s.keys() == grad_2.keys() and grad_s
+    for name in grad_s:
+        torch.testing.assert_close(grad_s[name], grad_2[name], rtol=1e-5, atol=1e-7)
+    if method != "zdrl":  # the hook's values are the separate forward's, tensor for tensor
+        _, values = shared._shared(batch.clone())
+        assert torch.equal(values, online_action_values(shared.base)(batch.clone()))
 
 
 def test_config_refuses_what_it_cannot_do():

@@ -225,16 +225,22 @@ class QuantileAgentNet(nn.Module):
         observation: torch.Tensor,
         action: torch.Tensor,
         params: TensorDictBase | None = None,
-    ) -> torch.Tensor:
+        with_means: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """``Z_m(o_m, a_m, tau_i)`` of the given actions ``(*B, A)``: ``(*B, A, obs_dim)`` -> ``(*B, A, N)``.
 
         Equals gathering ``self(observation)`` at ``action``, at ``1 / U`` of the head's cost.
+        ``with_means``: also every action's quantile mean ``(*B, A, U)`` (:meth:`action_means`) from
+        the same body pass, e.g. for a loss term on all actions beside the TD term on the taken one.
         """
         params = self.mlp.params if params is None else params
         hidden, batch_shape = self.hidden(observation, params)
         weight, bias = self._head(params)
-        quantiles = _GatheredHead.apply(hidden, weight, bias, self._to_agent_major(action, 0))
-        return self._to_batch_major(quantiles, batch_shape)
+        quantiles = self._to_batch_major(
+            _GatheredHead.apply(hidden, weight, bias, self._to_agent_major(action, 0)), batch_shape)
+        if not with_means:
+            return quantiles
+        return quantiles, self._to_batch_major(self._means(hidden, weight, bias), batch_shape)
 
     def action_means(
         self, observation: torch.Tensor, params: TensorDictBase | None = None

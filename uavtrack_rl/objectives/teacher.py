@@ -53,6 +53,16 @@ def large_margin_loss(values: Tensor, teacher_action: Tensor, action_mask: Tenso
     return torch.where(valid, gap, 0.0).sum() / valid.sum().clamp_min(1)
 
 
+def _torchrl_value_network(loss: LossModule) -> tuple[str, TensorDictModuleBase] | None:
+    """TorchRL's per-agent value network of ``QMixerLoss`` (VDN, QMIX) or ``DQNLoss`` (IDQN): the
+    attribute name and the module run under ``<name>_params``; None for other losses."""
+    for name in ("local_value_network", "value_network"):  # QMixerLoss, DQNLoss
+        network: TensorDictModuleBase | None = getattr(loss, name, None)
+        if network is not None and hasattr(loss, f"{name}_params"):
+            return name, network
+    return None
+
+
 def online_action_values(loss: LossModule) -> Callable[[TensorDictBase], Tensor]:
     """``td -> (*B, A, U)`` the online per-UAV action values of ``loss``'s method, with gradients.
 
@@ -63,12 +73,10 @@ def online_action_values(loss: LossModule) -> Callable[[TensorDictBase], Tensor]
     own = getattr(loss, "online_action_values", None)
     if own is not None:
         return own
-    for name in ("local_value_network", "value_network"):  # QMixerLoss, DQNLoss
-        network: TensorDictModuleBase | None = getattr(loss, name, None)
-        if network is not None and hasattr(loss, f"{name}_params"):
-            break
-    else:
+    found = _torchrl_value_network(loss)
+    if found is None:
         raise TypeError(f"TeacherMarginLoss: no per-agent value network found in {type(loss).__name__}")
+    name, network = found
     key = loss.tensor_keys.action_value
 
     def values(td: TensorDictBase) -> Tensor:
@@ -78,6 +86,31 @@ def online_action_values(loss: LossModule) -> Callable[[TensorDictBase], Tensor]
         return td.get(key)
 
     return values
+
+
+class _FirstValues:
+    """Keeps the per-agent values ``key`` of the first call of a TorchRL loss's value network while
+    armed (a forward hook). ``QMixerLoss`` and ``DQNLoss`` start their forward with the online
+    network on the batch's observations, with gradients, and keep its every-action output to
+    themselves; taking it from there spares the teacher term a second forward and backward
+    (``tests/test_teacher.py`` checks it equals :func:`online_action_values`)."""
+
+    def __init__(self, network: TensorDictModuleBase, key) -> None:
+        self.key, self.armed, self.values = key, False, None
+        network.register_forward_hook(self._keep)
+
+    def _keep(self, module, args, output) -> None:
+        if self.armed:
+            self.values, self.armed = output.get(self.key), False
+
+    def __call__(self, loss: LossModule, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor | None]:
+        self.armed, self.values = True, None
+        try:
+            out = loss(tensordict)
+        finally:
+            self.armed = False
+        values, self.values = self.values, None
+        return out, values
 
 
 class TeacherMarginLoss(LossModule):
@@ -102,12 +135,23 @@ class TeacherMarginLoss(LossModule):
         self.base = loss
         self.weight, self.margin = float(weight), float(margin)
         self.__dict__["_action_values"] = action_values or online_action_values(loss)  # not a submodule
+        # the method's own forward hands out the values it computes anyway (one body pass for both
+        # terms): this project's losses say so, TorchRL's keep them and a hook takes them
+        shared = None
+        if action_values is None:
+            shared = getattr(loss, "forward_with_action_values", None)
+            found = _torchrl_value_network(loss) if shared is None else None
+            if found is not None:
+                first = _FirstValues(found[1], loss.tensor_keys.action_value)
+                shared = lambda td: first(loss, td)  # noqa: E731
+        self.__dict__["_shared"] = shared
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        base = self.base(tensordict)
+        base, values = self._shared(tensordict) if self._shared is not None else (self.base(tensordict), None)
+        if values is None:  # a loss that does not share: a second forward of the online network
+            values = self._action_values(tensordict)
         own = total_loss(base)
-        j_e = large_margin_loss(self._action_values(tensordict), tensordict.get(TEACHER_ACTION),
-                                tensordict.get(ACTION_MASK, None), self.margin)
+        j_e = large_margin_loss(values, tensordict.get(TEACHER_ACTION), tensordict.get(ACTION_MASK, None), self.margin)
         teacher = self.weight * j_e
         out = TensorDict({key: value.detach() for key, value in base.items()})
         out.update({"loss": own + teacher, "loss_value": own.detach(), "loss_teacher": teacher.detach()})

@@ -398,8 +398,9 @@ class ZDRLLoss(LossModule):
             self.local_value_network(td)
         return td.get(self.tensor_keys.action_quantiles).mean(-1)
 
-    def _agent_quantiles_fast(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Chosen quantiles ``Z_m(o, a)`` and target ``Z_m^-(o', a')``, both ``(*B, A, N)``.
+    def _agent_quantiles_fast(self, tensordict: TensorDictBase, with_values: bool = False) -> tuple[torch.Tensor, ...]:
+        """Chosen quantiles ``Z_m(o, a)`` and target ``Z_m^-(o', a')``, both ``(*B, A, N)``, and
+        with ``with_values`` the online quantile means ``(*B, A, U)`` of the same body pass (else None).
 
         Calls the :class:`QuantileAgentNet` heads with the functional parameters directly:
         the taken action's rows online, the quantile-averaged head for ``a'``.
@@ -407,7 +408,8 @@ class ZDRLLoss(LossModule):
         net, observation_key, params_key = self._quantile_head
         params = self.local_value_network_params.get(params_key)
         action = tensordict.get(self.tensor_keys.action)
-        chosen = net.chosen_quantiles(tensordict.get(observation_key), action, params)
+        chosen = net.chosen_quantiles(tensordict.get(observation_key), action, params, with_means=with_values)
+        chosen, values = chosen if with_values else (chosen, None)
         with torch.no_grad():
             next_observation = tensordict.get(("next", *observation_key))
             next_mask = tensordict.get(("next", *_as_tuple(self.tensor_keys.action_mask)), None)
@@ -417,9 +419,9 @@ class ZDRLLoss(LossModule):
                 next_chosen = net.chosen_quantiles(next_observation, next_action, target_params)
             else:
                 next_chosen = net.greedy_quantiles(next_observation, next_mask, target_params)[1]
-        return chosen, next_chosen
+        return chosen, next_chosen, values
 
-    def _agent_quantiles_generic(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    def _agent_quantiles_generic(self, tensordict: TensorDictBase, with_values: bool = False) -> tuple[torch.Tensor, ...]:
         """As :meth:`_agent_quantiles_fast`, from the full ``(*B, A, U, N)`` output of the network."""
         keys = self.tensor_keys
         td = tensordict.clone(False)  # new tensordict nodes, same tensors: outputs stay local
@@ -428,6 +430,7 @@ class ZDRLLoss(LossModule):
         ):
             self.local_value_network(td)
         chosen = self._gather_actions(td.get(keys.action_quantiles), td.get(keys.action))
+        values = td.get(keys.action_quantiles).mean(-1) if with_values else None
         next_td = td.get("next")
         next_mask = next_td.get(keys.action_mask, None)
         with torch.no_grad():
@@ -446,7 +449,7 @@ class ZDRLLoss(LossModule):
             if not self.double_q:
                 next_action = self._masked_argmax(next_quantiles.mean(-1), next_mask)
             next_chosen = self._gather_actions(next_quantiles, next_action)
-        return chosen, next_chosen
+        return chosen, next_chosen, values
 
     def _mix(self, source: TensorDictBase, chosen: torch.Tensor, *, target: bool) -> torch.Tensor:
         """Eq. 17 through the (online or target) mixer: ``(*B, A, N)`` -> ``Z_T`` ``(*B, N)``.
@@ -483,11 +486,18 @@ class ZDRLLoss(LossModule):
         Returns:
             ``TensorDict(loss=<scalar>)``.
         """
+        return self.forward_with_action_values(tensordict, with_values=False)[0]
+
+    def forward_with_action_values(self, tensordict: TensorDictBase,
+                                   with_values: bool = True) -> tuple[TensorDict, torch.Tensor | None]:
+        """:meth:`forward`'s output and :meth:`online_action_values` ``(*B, A, U)`` from the same
+        online body pass (one forward and one backward through the agents' network for both), for a
+        loss term on every action such as :class:`TeacherMarginLoss`'s; None without ``with_values``."""
         keys = self.tensor_keys
         if self._quantile_head is not None:
-            chosen, next_chosen = self._agent_quantiles_fast(tensordict)
+            chosen, next_chosen, values = self._agent_quantiles_fast(tensordict, with_values)
         else:
-            chosen, next_chosen = self._agent_quantiles_generic(tensordict)
+            chosen, next_chosen, values = self._agent_quantiles_generic(tensordict, with_values)
 
         pred = self._mix(tensordict, chosen, target=False)  # Z_T(o, a, tau_i), (*B, N), eq. 17
         with torch.no_grad():  # y_j = R + gamma^k (1 - terminated) Z_T^-(o', a', tau_j), k = 1 or n
@@ -515,7 +525,7 @@ class ZDRLLoss(LossModule):
             "mixer_network_params",
             "target_mixer_network_params",
         )
-        return td_out
+        return td_out, values
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
