@@ -22,7 +22,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from uavtrack_rl.algorithms.guided import GuidedExploration, TeacherLabels
 from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
-from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy, SuggestedMovePolicy
+from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy, estimate_planner
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
 from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_q_value_policy,
@@ -85,12 +85,7 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
 def _reference(env: UAVTrackingEnv, cfg: AlgoConfig, name: str):
     """``planner`` (estimate-based, ``algo.passes``) or ``pursuit``, as ``algo.guide`` / ``algo.teacher`` name it.
     The planner's move is read from the observation when ``env.obs.planner_hint`` already holds it."""
-    if name != "planner":
-        return PursuitPolicy(env)
-    o = env.cfg.obs
-    if o.planner_hint == "move" and o.planner_hint_passes == cfg.passes:
-        return SuggestedMovePolicy(env)
-    return PlannerPolicy(env, oracle=False, passes=cfg.passes)
+    return estimate_planner(env, cfg.passes) if name == "planner" else PursuitPolicy(env)
 
 
 def _guided(env: UAVTrackingEnv, cfg: AlgoConfig, explore_policy):

@@ -139,3 +139,13 @@ class SuggestedMovePolicy:
         moves = td.get(("agents", "observation"))[..., -self.planner.n_moves:].argmax(-1)
         td.set(("agents", "action"), self.planner.to_action(moves))
         return td
+
+
+def estimate_planner(env, passes: int = AlgoConfig.passes):
+    """The estimate-based planner (``oracle=False``) with ``passes`` sweeps on ``env``: the env's own
+    suggestion (:class:`SuggestedMovePolicy`) when ``env.obs.planner_hint=move`` plans with the same
+    passes, so the planner does not run twice per step; else :class:`PlannerPolicy`."""
+    o = env.cfg.obs
+    if o.planner_hint == "move" and o.planner_hint_passes == passes:
+        return SuggestedMovePolicy(env)
+    return PlannerPolicy(env, oracle=False, passes=passes)

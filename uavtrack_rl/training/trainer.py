@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from tqdm.auto import tqdm
 
 from uavtrack_rl.algorithms import Algorithm, build_algorithm
-from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy
+from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy, estimate_planner
 from uavtrack_rl.config import (RootConfig, evaluation_config, to_structured, validate_env_config,
                                  validate_train_config)
 from uavtrack_rl.envs import make_env
@@ -145,9 +145,10 @@ class Trainer:
         return metrics
 
     def reference_policies(self) -> None:
-        """Random, pursuit and planner (ALGORITHMS.md 5) on the evaluation scenarios (once per run)."""
+        """Random, pursuit and planner (ALGORITHMS.md 5) on the evaluation scenarios (once per run); the
+        planner is the evaluation env's own suggestion where it carries the same one."""
         for name, policy in (("random", RandomPolicy(self.eval_env)), ("pursuit", PursuitPolicy(self.eval_env)),
-                             ("planner", PlannerPolicy(self.eval_env))):
+                             ("planner", estimate_planner(self.eval_env))):
             with torch.random.fork_rng():  # the same random actions in every run, whatever the method
                 torch.manual_seed(self.cfg.train.eval_seed)
                 self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
