@@ -129,7 +129,7 @@ def test_the_teacher_term_shares_the_methods_body_pass(monkeypatch, method):
         batch = algo.prepare_batch(batch)
     shared = algo.loss
     separate = TeacherMarginLoss(shared.base, 2.5, 4.0, action_values=online_action_values(shared.base))
-    assert shared._shared is not None and separate._shared is None
+    assert shared._share and not separate._share
     passes = []
     hidden = StackedMultiAgentMLP.hidden
     monkeypatch.setattr(StackedMultiAgentMLP, "hidden",
@@ -150,7 +150,7 @@ def test_the_teacher_term_shares_the_methods_body_pass(monkeypatch, method):
     for name in grad_s:
         torch.testing.assert_close(grad_s[name], grad_2[name], rtol=1e-5, atol=1e-7)
     if method != "zdrl":  # the hook's values are the separate forward's, tensor for tensor
-        _, values = shared._shared(batch.clone())
+        _, values = shared._base_and_values(batch.clone())
         assert torch.equal(values, online_action_values(shared.base)(batch.clone()))
 
 

@@ -16,7 +16,6 @@ import torch
 from torch import Tensor
 
 from uavtrack_rl.localization import crlb_rmse
-from uavtrack_rl.localization._linalg import Sym3
 from uavtrack_rl.localization.crlb import (
     crlb_from_information,
     inverse_variance_rows,
@@ -136,7 +135,7 @@ class CRLBPlanner:
             jac = jacobian_rows(unit_rows(s - cand).unsqueeze(2), [t.unsqueeze(-1) for t in to_rx])  # 3 x (E, M, U)
             inv_var = inverse_variance_rows(self._variance(cand_d.unsqueeze(1), plan_d[:, 1:].unsqueeze(-1)))
             info = _fisher(jac, inv_var, lambda x: x.sum(1))  # 6 x (E, U)
-            return crlb_from_information(Sym3(*info)).to(plan_d.dtype)
+            return crlb_from_information(info).to(plan_d.dtype)
         # receiver r = m - 1 moves: J = (the other receivers' sum, once per scenario) + its own term
         unit_tx = unit_rows(s[..., 0] - plan[..., 0]).unsqueeze(-1)  # (3, E, 1)
         inv_var = inverse_variance_rows(self._variance(plan_d[:, 0], plan_d[:, 1:]))  # (E, M)
@@ -144,7 +143,7 @@ class CRLBPlanner:
         others = _fisher(jacobian_rows(unit_tx, to_rx), inv_var, lambda x: x.sum(-1, keepdim=True))  # 6 x (E, 1)
         mine = _fisher(jacobian_rows(unit_tx, (s - cand).unbind(0)),
                        inverse_variance_rows(self._variance(plan_d[:, 0], cand_d)), lambda x: x)  # 6 x (E, U)
-        return crlb_from_information(Sym3(*(torch.add(o, x, out=x) for o, x in zip(others, mine)))).to(plan_d.dtype)
+        return crlb_from_information([torch.add(o, x, out=x) for o, x in zip(others, mine)]).to(plan_d.dtype)
 
     def _outside(self, distance: Tensor) -> Tensor:
         """Distance constraint 6e-6f violated: ``distance`` outside ``[l_min_m, l_max_m]`` (bool)."""
@@ -205,7 +204,7 @@ class CRLBPlanner:
         """
         cand_pos, cand_heading = self.candidates(position, heading)  # (E, A, U, 3), (E, A, U)
         cand_d = (cand_pos - target.view(-1, 1, 1, 3)).norm(dim=-1)  # (E, A, U)
-        e, a, u, _ = cand_pos.shape
+        e, a = heading.shape
         allowed = self.allowed_moves(mask)  # (E, A, U)
         choice = self.hold_moves(heading, cand_heading, allowed)  # (E, A), a new tensor: written in place below
         rows = torch.arange(e, device=mask.device)

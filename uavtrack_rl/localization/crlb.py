@@ -10,6 +10,8 @@ eq. (m3)), the Fisher information is
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor
 
@@ -123,7 +125,7 @@ def unit_rows(to: Tensor) -> Tensor:
 def jacobian_rows(unit_tx: Tensor | list[Tensor], to_rx: list[Tensor]) -> list[Tensor]:
     """The rows ``g_m = unit_tx + to_rx / ||to_rx||`` (SPEC 6.2) per coordinate, from the three
     coordinates of ``unit_tx`` and of ``to_rx = s - u_m``; the shapes broadcast (``(M, E)`` in
-    :func:`crlb_rmse`, a fixed ``(M, E, 1)`` or varying ``(E, K)`` part for the CRLB planner)."""
+    :func:`crlb_rmse`; the CRLB planner's per-scenario and per-candidate parts)."""
     inv_dm = torch.addcmul(torch.addcmul(to_rx[0] * to_rx[0], to_rx[1], to_rx[1]),
                            to_rx[2], to_rx[2]).clamp_min_(MIN_DISTANCE_M**2).rsqrt_()
     return [torch.addcmul(unit_tx[i], to_rx[i], inv_dm) for i in range(3)]
@@ -145,10 +147,11 @@ def crlb_from_rows(jac: list[Tensor], inv_var: Tensor, *, max_rmse_m: float = DE
                                  max_rmse_m=max_rmse_m)
 
 
-def crlb_from_information(info: Sym3, *, max_rmse_m: float = DEFAULT_MAX_RMSE_M) -> Tensor:
-    """``sqrt(trace(J^-1))`` of the Fisher information's six entries (any common shape), the cap
-    ``max_rmse_m`` where ``J`` is singular, the bound exceeds it or the entries are not finite."""
-    adj, det = sym3_adjugate(info)
+def crlb_from_information(info: Sequence[Tensor], *, max_rmse_m: float = DEFAULT_MAX_RMSE_M) -> Tensor:
+    """``sqrt(trace(J^-1))`` of the Fisher information's six distinct entries ``J_00, J_01, J_02,
+    J_11, J_12, J_22`` (any common shape), the cap ``max_rmse_m`` where ``J`` is singular, the bound
+    exceeds it or the entries are not finite."""
+    adj, det = sym3_adjugate(Sym3(*info))
     trace_inv = adj.diagonal_sum() / det  # trace(J^-1) = trace(adj J) / det J
     cap_sq = max_rmse_m * max_rmse_m
     # NaN compares False: singular, negative (rounding) or non-finite -> the cap

@@ -137,17 +137,23 @@ class TeacherMarginLoss(LossModule):
         self.__dict__["_action_values"] = action_values or online_action_values(loss)  # not a submodule
         # the method's own forward hands out the values it computes anyway (one body pass for both
         # terms): this project's losses say so, TorchRL's keep them and a hook takes them
-        shared = None
+        self.__dict__["_first_values"], self.__dict__["_share"] = None, False
         if action_values is None:
-            shared = getattr(loss, "forward_with_action_values", None)
-            found = _torchrl_value_network(loss) if shared is None else None
+            found = None if hasattr(loss, "forward_with_action_values") else _torchrl_value_network(loss)
             if found is not None:
-                first = _FirstValues(found[1], loss.tensor_keys.action_value)
-                shared = lambda td: first(loss, td)  # noqa: E731
-        self.__dict__["_shared"] = shared
+                self.__dict__["_first_values"] = _FirstValues(found[1], loss.tensor_keys.action_value)
+            self.__dict__["_share"] = found is not None or hasattr(loss, "forward_with_action_values")
+
+    def _base_and_values(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor | None]:
+        """The method's loss output and, where it shares them, the online values of its own pass."""
+        if self._first_values is not None:
+            return self._first_values(self.base, tensordict)
+        if self._share:
+            return self.base.forward_with_action_values(tensordict)
+        return self.base(tensordict), None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        base, values = self._shared(tensordict) if self._shared is not None else (self.base(tensordict), None)
+        base, values = self._base_and_values(tensordict)
         if values is None:  # a loss that does not share: a second forward of the online network
             values = self._action_values(tensordict)
         own = total_loss(base)
