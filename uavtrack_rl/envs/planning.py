@@ -76,6 +76,10 @@ class CRLBPlanner:
         self.move_speed = env._speed_by_action[:u]  # (U,) m/s, the env's (capped) speed
         self.full_power_w = env._power_levels[-1]
         self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
+        # plan_moves' index tables: the other UAVs at each UAV's turn, and the pairs among them
+        n, device = env.n_agents, env.device
+        self._others = [torch.tensor([k for k in range(n) if k != m], device=device) for m in range(n)]
+        self._pairs = torch.triu_indices(n - 1, n - 1, offset=1, device=device)
 
     # -------------------------------------------------------------- pieces
     def candidates(self, position: Tensor, heading: Tensor) -> tuple[Tensor, Tensor]:
@@ -210,8 +214,7 @@ class CRLBPlanner:
         rows = torch.arange(e, device=mask.device)
         plan = cand_pos.gather(2, choice.view(e, a, 1, 1).expand(e, a, 1, 3)).squeeze(2)  # (E, A, 3)
         plan_d = cand_d.gather(2, choice.unsqueeze(-1)).squeeze(-1)  # (E, A)
-        others = [torch.tensor([k for k in range(a) if k != m], device=mask.device) for m in range(a)]
-        i, j = torch.triu_indices(a - 1, a - 1, offset=1, device=mask.device)  # pairs among the others
+        others, (i, j) = self._others, self._pairs  # the other UAVs at m's turn, the pairs among them
         cand_soa = cand_pos.permute(3, 0, 1, 2)  # (3, E, A, U): coordinate rows, the moves innermost
         cand64 = cand_soa.to(torch.float64, memory_format=torch.contiguous_format)  # exact; the CRLB works in float64
         cand_soa = cand_soa.contiguous()
