@@ -94,9 +94,7 @@ class PlannerPolicy(CRLBPlanner):
     """
 
     def __init__(self, env, oracle: bool = AlgoConfig.oracle, passes: int = AlgoConfig.passes):
-        if passes < 1:
-            raise ValueError(f"invalid config value algo.passes={passes!r}: must be >= 1")
-        super().__init__(env, passes)
+        super().__init__(env, passes, "algo.passes")
         self.env, self.oracle = env, bool(oracle)
         self.episode_slots = env.cfg.episode_slots
 

@@ -56,11 +56,12 @@ class CRLBPlanner:
         env: the :class:`~uavtrack_rl.envs.UAVTrackingEnv` whose grids, speed table, noise and
             constraint constants it uses (read once, here).
         passes: coordinate-descent sweeps over the UAVs (>= 1).
+        passes_key: the config key ``passes`` comes from, for the error message.
     """
 
-    def __init__(self, env, passes: int = 2):
+    def __init__(self, env, passes: int = 2, passes_key: str = "passes"):
         if passes < 1:
-            raise ValueError(f"CRLBPlanner: passes={passes!r} must be >= 1")
+            raise ValueError(f"invalid config value {passes_key}={passes!r}: must be >= 1")
         cfg = env.cfg
         self.passes = int(passes)
         self.scale = cfg.obs.position_scale
@@ -76,8 +77,12 @@ class CRLBPlanner:
         self.move_speed = env._speed_by_action[:u]  # (U,) m/s, the env's (capped) speed
         self.full_power_w = env._power_levels[-1]
         self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
-        # plan_moves' index tables: the other UAVs at each UAV's turn, and the pairs among them
+        # index tables: each UAV's move actions (the active UAV's at full power), the other UAVs at
+        # each UAV's turn, and the pairs among them
         n, device = env.n_agents, env.device
+        offset = torch.zeros(n, 1, dtype=torch.long, device=device)
+        offset[0] = self.full_power
+        self._move_actions = offset + torch.arange(self.n_moves, device=device)  # (A, U)
         self._others = [torch.tensor([k for k in range(n) if k != m], device=device) for m in range(n)]
         self._pairs = torch.triu_indices(n - 1, n - 1, offset=1, device=device)
 
@@ -101,13 +106,8 @@ class CRLBPlanner:
         e, k, a, _ = geometry.shape
         flat = geometry.reshape(e * k, a, 3)
         d = target_distance.reshape(e * k, a)
-        n = self.noise
-        variance, _ = range_variance(  # SPEC 5, at full power
-            n.model, self.full_power_w, d[:, 0], d[:, 1:], k_ref=n.k_ref, p_ref_w=n.p_ref_w,
-            bandwidth_hz=self.sensing.bandwidth_hz, processing_gain=n.processing_gain,
-            fixed_snr_db=n.fixed_snr_db, noise_dbm=self.sensing.noise_dbm, calib_distance_m=n.calib_distance_m)
         s = target.unsqueeze(1).expand(e, k, 3).reshape(e * k, 3)
-        return crlb_rmse(s, flat[:, 0], flat[:, 1:], variance).view(e, k)
+        return crlb_rmse(s, flat[:, 0], flat[:, 1:], self._variance(d[:, 0], d[:, 1:])).view(e, k)
 
     def _variance(self, d0: Tensor, dm: Tensor) -> Tensor:
         """SPEC 5 ranging variances (m^2) at full power, in float64, for active-target ``d0`` and
@@ -171,11 +171,7 @@ class CRLBPlanner:
     def allowed_moves(self, mask: Tensor) -> Tensor:
         """``(E, A, U)`` which moves each UAV may take: the action mask ``(E, A, n_actions)`` at the
         moves' actions (the active UAV's at full power)."""
-        e, a, _ = mask.shape
-        offset = torch.zeros(a, dtype=torch.long, device=mask.device)
-        offset[0] = self.full_power
-        moves = torch.arange(self.n_moves, device=mask.device)
-        return mask.gather(-1, (offset.unsqueeze(-1) + moves).expand(e, a, self.n_moves))
+        return mask.gather(-1, self._move_actions.expand(mask.shape[0], -1, -1))
 
     def hold_moves(self, heading: Tensor, cand_heading: Tensor, allowed: Tensor) -> Tensor:
         """``(E, A)`` the coordinate descent's start: each UAV's allowed move that keeps its heading

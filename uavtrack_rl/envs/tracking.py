@@ -155,7 +155,7 @@ class UAVTrackingEnv(EnvBase):
         mask[1:, : self.n_moves] = True
         self._action_mask = mask.expand(num_envs, -1, -1)  # a constant view, never written to
         # env.obs.planner_hint: the BS's CRLB-greedy suggestion, from the same tables as the planner policy
-        self._planner = (CRLBPlanner(self, env_cfg.obs.planner_hint_passes)
+        self._planner = (CRLBPlanner(self, env_cfg.obs.planner_hint_passes, "env.obs.planner_hint_passes")
                          if env_cfg.obs.planner_hint != "none" else None)
         self.obs_dim = (6 + 3 * env_cfg.obs.include_estimate + 3 * self.n_passive * env_cfg.obs.include_teammates
                         + env_cfg.obs.include_time + self.n_moves * (self._planner is not None))

@@ -137,19 +137,22 @@ class TeacherMarginLoss(LossModule):
         self.__dict__["_action_values"] = action_values or online_action_values(loss)  # not a submodule
         # the method's own forward hands out the values it computes anyway (one body pass for both
         # terms): this project's losses say so, TorchRL's keep them and a hook takes them
-        self.__dict__["_first_values"], self.__dict__["_share"] = None, False
-        if action_values is None:
-            found = None if hasattr(loss, "forward_with_action_values") else _torchrl_value_network(loss)
-            if found is not None:
-                self.__dict__["_first_values"] = _FirstValues(found[1], loss.tensor_keys.action_value)
-            self.__dict__["_share"] = found is not None or hasattr(loss, "forward_with_action_values")
+        own = action_values is None and hasattr(loss, "forward_with_action_values")
+        found = _torchrl_value_network(loss) if action_values is None and not own else None
+        self.__dict__["_own_values"] = own
+        self.__dict__["_first_values"] = None if found is None else _FirstValues(found[1], loss.tensor_keys.action_value)
+
+    @property
+    def _share(self) -> bool:
+        """Whether the margin term ranks the values of the method's own pass."""
+        return self._own_values or self._first_values is not None
 
     def _base_and_values(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor | None]:
         """The method's loss output and, where it shares them, the online values of its own pass."""
+        if self._own_values:
+            return self.base.forward_with_action_values(tensordict)
         if self._first_values is not None:
             return self._first_values(self.base, tensordict)
-        if self._share:
-            return self.base.forward_with_action_values(tensordict)
         return self.base(tensordict), None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
