@@ -56,14 +56,14 @@ ROWS_TEACHER: list[tuple[str, list[str]]] = [
                              "env.reward.expected_samples=64", *SHAPED]),
 ]
 # The sixth session's table (``--table hint``): the BS's suggested move in the observation
-# (env.obs.planner_hint=move), alone and with the teacher; the last row is the project's default
+# (env.obs.planner_hint=move), alone and with the teacher; the last row is the opt-in recipe
 # (``recipe=planner_hint``). Evaluate with ``--large-eval 8192 --agreement``.
 HINT = ["env.obs.planner_hint=move"]
 ROWS_HINT: list[tuple[str, list[str]]] = [
     ("paper", []),
     ("hint", HINT),
     ("hint+teacher", [*HINT, "algo.teacher=planner"]),
-    ("hint+teacher_w10_u32", ["recipe=planner_hint"]),
+    ("hint+teacher_w10_u32", ["recipe=planner_hint", "train.updates_per_batch=32"]),
 ]
 TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER, "hint": ROWS_HINT}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),

@@ -7,8 +7,11 @@ defaults:
   - localization: tswls
   - channel: paper
   - algo: zdrl
+  # [D] the learning recipe (conf/recipe/): paper (the paper's observation, reward and methods; the
+  # env step never runs the planner) | planner_hint (the documented opt-in beyond the paper)
+  - recipe: paper
+  # the budget (conf/preset/): composed after the recipe, so a preset's budget keys always hold
   - preset: quick
-  - recipe: planner_hint   # [D] the learning recipe (conf/recipe/): planner_hint (issue 8) | paper (the literal setting) | planner_teacher
 
 seed: 0
 device: cpu

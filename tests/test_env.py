@@ -190,8 +190,8 @@ def test_gymnasium_adapter_passes_env_checker():
     env = gym.make(GYM_ID)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=3)
-    # the default recipe (planner_hint) adds the BS's suggested move, a one-hot over the U = 25 moves
-    assert obs["observation"].shape == (5, 6 + 25) and env.action_space.nvec.tolist() == [100, 25, 25, 25, 25]
+    # the default recipe (paper): the observation of docs/model.md §10, six entries per UAV
+    assert obs["observation"].shape == (5, 6) and env.action_space.nvec.tolist() == [100, 25, 25, 25, 25]
     total, steps, done = 0.0, 0, False
     while not done:
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())

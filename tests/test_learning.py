@@ -2,9 +2,8 @@
 
 The bar (issues 3 and 6): ZD-RL, VDN, QTRAN and MAPPO as the paper trains them (``recipe=paper``) each
 cut the mean evaluation error by at least 20 % relative to the random policy on the same evaluation
-scenarios. Pursuit's figure is printed beside them. Issue 8's: with the planner as teacher
-(``recipe=planner_teacher``), and with the project's default (``recipe=planner_hint``), ZD-RL beats
-pursuit on the CI scenario.
+scenarios. Pursuit's figure is printed beside them. With the opt-in recipe beyond the paper
+(``recipe=planner_hint``) and 32 updates per batch, ZD-RL beats pursuit on the CI scenario.
 """
 
 from __future__ import annotations
@@ -53,31 +52,17 @@ def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward
 
 
 @pytest.mark.slow
-def test_zdrl_with_the_planner_teacher_beats_pursuit_on_the_ci_scenario(tmp_path):
-    """Issue 8: ``recipe=planner_teacher`` (the planner labels every collected state, DQfD's
-    large-margin loss, the estimate and teammates in the body frame, 32 updates per batch) on the CI
-    budget, judged on 1,024 evaluation scenarios (64 are too few to rank policies a few per cent
-    apart). Measured: 36.7 m (seed 0; 36.1 seed 1) against pursuit's 37.3 and the planner's 32.1;
-    the paper's ZD-RL on the same budget 40.1."""
-    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "recipe=planner_teacher", "train.eval_episodes=1024"])
+def test_zdrl_with_the_planner_hint_recipe_beats_pursuit_on_the_ci_scenario(tmp_path):
+    """``recipe=planner_hint`` (the BS's suggested move in the observation, the planner teacher)
+    with 32 updates per batch (``train.updates_per_batch=32``, as its measured table) on the CI
+    budget, judged on 1,024 evaluation scenarios, held to the main job's bar of 0.9 x pursuit. Measured: 30.7 m against
+    pursuit's 37.3 (0.82 x), the planner's 32.1 and random's 72.5 (56 s on a quiet 2-core machine)."""
+    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "recipe=planner_hint", "train.updates_per_batch=32",
+                          "train.eval_episodes=1024"])
     results = Trainer(cfg, tmp_path).train()
     ref = results["reference"]
     learned = results["eval"]["error_m"]
-    print(f"zdrl + planner teacher: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
-          f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
-    assert learned < ref["pursuit"]["error_m"]
-
-
-@pytest.mark.slow
-def test_zdrl_with_the_project_default_beats_pursuit_on_the_ci_scenario(tmp_path):
-    """Issue 8: the project's default (``recipe=planner_hint``: the BS's suggested move in the
-    observation, the planner teacher, 32 updates per batch) on the CI budget, judged on 1,024
-    evaluation scenarios, held to the main job's bar of 0.9 x pursuit. Measured: 30.7 m against
-    pursuit's 37.3 (0.82 x), the planner's 32.1 and random's 72.5 (56 s on a quiet 2-core machine)."""
-    results = Trainer(compose_config(["algo=zdrl", "preset=ci_learn", "train.eval_episodes=1024"]), tmp_path).train()
-    ref = results["reference"]
-    learned = results["eval"]["error_m"]
-    print(f"zdrl, project default: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
+    print(f"zdrl, recipe=planner_hint: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
           f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
     assert learned < ref["pursuit"]["error_m"]
     assert learned <= 0.9 * ref["pursuit"]["error_m"]

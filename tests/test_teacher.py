@@ -164,7 +164,8 @@ def test_config_refuses_what_it_cannot_do():
 
 
 def test_methods_without_a_replay_loss_ignore_the_teacher():
-    """The default recipe sets ``algo.teacher=planner``; MAPPO and the references run unchanged."""
+    """``recipe=planner_hint`` sets ``algo.teacher=planner`` for every method; MAPPO and the references
+    run unchanged."""
     from uavtrack_rl.algorithms.guided import TeacherLabels
 
     for name in ("mappo", "pursuit"):

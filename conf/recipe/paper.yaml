@@ -1,3 +1,4 @@
 # @package _global_
-# The paper's literal setting (no recipe): the observation of SPEC 10, the paper's reward as the
-# only learning signal, the preset's update schedule. python train.py algo=zdrl env=s_curve recipe=paper
+# The default: the paper's setting (no project recipe): the observation of docs/model.md §10, the
+# paper's reward as the only learning signal, the preset's budget; the env step never runs the
+# planner. python train.py algo=zdrl env=s_curve
