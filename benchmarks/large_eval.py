@@ -30,7 +30,8 @@ from statistics import mean
 import torch
 
 from uavtrack_rl.algorithms import build_algorithm
-from uavtrack_rl.config import AlgoConfig, evaluation_config
+from uavtrack_rl.algorithms.configs import method_config
+from uavtrack_rl.config import evaluation_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.evaluate import load_policy_factory
 from uavtrack_rl.training.evaluation import evaluate
@@ -77,7 +78,7 @@ def group_of(run: str) -> str:
 
 def reference(name: str, env):
     """A reference policy as the trainer's and the evaluation command's references are built."""
-    return build_algorithm(env, AlgoConfig(name=name), 0).policy
+    return build_algorithm(env, method_config(name), 0).policy
 
 
 def spread_of_small_sets(cfg, sets: int = 12, size: int = 128) -> None:

@@ -7,7 +7,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from uavtrack_rl.config import AlgoConfig, to_structured
+from uavtrack_rl.algorithms.configs import ZDRLConfig as AlgoConfig  # a learner's keys
+from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.training.loops import BUFFER_KEYS, learning_rewards
 

@@ -11,11 +11,15 @@ Every default is the paper's value (SPEC.md) or a documented decision ([D] in RE
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Any, List, Optional
+import contextlib
+import sys
+from dataclasses import asdict, dataclass, field, fields, make_dataclass, replace
+from typing import Any, List, Optional, get_type_hints
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
+
+from uavtrack_rl.algorithms.configs import METHOD_CONFIGS, AlgoConfig, method_keys
 
 TRAJECTORIES = ("line", "c_curve", "s_curve", "random")
 NOISE_MODELS = ("range_sum", "bistatic", "fixed_snr")
@@ -257,65 +261,27 @@ class ChannelConfig:
     shadow_var_nlos_db2: float = 33.78
 
 
-ALGORITHM_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran", "mappo", "ippo", "pursuit", "random", "planner")
-OFF_POLICY_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran")  # replay-buffer learners (training/loops.py)
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
 SHAPINGS = ("none", "log_crlb", "expected_cost")
 
 
-@dataclass
-class AlgoConfig:
-    """One method (ALGORITHMS.md). Keys a method does not use are ignored by it."""
+def _algo_node_class() -> type:
+    """The ``algo`` node Hydra composes: every key of every method (:data:`METHOD_CONFIGS`), each
+    ``Optional`` with default ``None`` (= the chosen method's own default), ``name`` as it is.
+    Every overridable key exists at composition, so a key of another method is refused by
+    :func:`to_structured` with the method named instead of by Hydra; the YAML types still hold."""
+    specs: dict[str, Any] = {}
+    for cls in METHOD_CONFIGS.values():
+        hints = get_type_hints(cls)
+        for f in fields(cls):
+            if f.name != "name" and f.name not in specs:
+                specs[f.name] = (f.name, Optional[hints[f.name]], field(default=None))
+    return make_dataclass("AlgoNode", [("name", str, field(default=AlgoConfig.name)), *specs.values()])
 
-    name: str = "zdrl"  # zdrl | vdn | qmix | idqn | qtran | mappo | ippo | pursuit | random | planner
-    gamma: float = 0.9  # Table III
-    n_steps: int = 1  # [D] extension (off-policy methods): n-step targets; 1 = the paper's one-step TD
-    lr: float = 5.0e-4  # Table III
-    hidden_layers: int = 2  # Table III: 2 x 64
-    hidden_units: int = 64
-    layer_norm: bool = False  # [D] extension: parameter-free LayerNorm before each hidden ReLU (ZD-RL, VDN, QMIX, IDQN)
-    dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
-    guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
-    guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
-    # [D] extension (off-policy): none | planner | pursuit labels every collected state with its action, and a
-    # large-margin loss (DQfD, Hester et al. 2018) on the per-UAV values pulls the greedy action toward it;
-    # methods without a replay loss (mappo, ippo and the references) ignore it (the default recipe sets it)
-    teacher: str = "none"
-    teacher_weight: float = 1.0  # lambda of the margin loss beside the method's own loss (algo.teacher != none)
-    teacher_margin: float = 10.0  # l(a_E, a) for a != a_E, in (scaled) reward units
-    n_quantiles: int = 8  # ZD-RL's N (Fig. 9 sweeps it)
-    tau_grid: str = "paper"  # [D] paper (i/N) | midpoint ((2i-1)/2N)
-    huber_eta: float = 1.0  # [D]
-    mean_mixer: str = "sum"  # ZD-RL: sum (eq. 17) | qmix (DMIX extension)
-    mixing_embed_dim: int = 32  # QMIX
-    lambda_opt: float = 1.0  # QTRAN: weight of L_opt (Son et al. 2019)
-    lambda_nopt: float = 0.1  # QTRAN: weight of L_nopt (Son et al. 2019)
-    joint_hidden_units: int = 64  # [D] QTRAN: width of Q_jt(s, u) and V_jt(s) (hidden_layers deep; PyMARL: 64)
-    td_loss: str = "smooth_l1"  # [D] VDN / QMIX / IDQN / QTRAN (L_td) regression loss: smooth_l1 (Huber, as DQN) | l2 | l1
-    double_q: bool = False  # [D] target argmax with the target network (False) or online (True)
-    target_update_episodes: int = 200  # Table III: hard update every 200 finished episodes
-    soft_update_tau: Optional[float] = None  # set to use SoftUpdate(tau) every gradient step
-    grad_clip_norm: float = 10.0  # [D]
-    eps_start: float = 1.0  # [D] linear epsilon schedule
-    eps_end: float = 0.05
-    eps_fraction: float = 0.5  # of total frames
-    reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
-    # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power) |
-    # expected_cost (Phi = -kappa x the geometry's expected cost at full power; env.reward.expected_samples >= 1)
-    shaping: str = "none"
-    shaping_scale: float = 100.0  # kappa of Phi(s), reward units
-    # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
-    centralized_critic: bool = True  # MAPPO; false = IPPO
-    ppo_epochs: int = 4  # passes over each collected batch
-    num_minibatches: int = 4  # PPO gradient steps per epoch (each on frames_per_batch / this transitions)
-    clip_epsilon: float = 0.2
-    entropy_coef: float = 0.01
-    critic_coef: float = 1.0
-    gae_lambda: float = 0.95
-    oracle: bool = False  # planner: predict the true next target position (analysis only), not the estimate
-    passes: int = 2  # [D] planner: coordinate-descent sweeps over the UAVs per slot (ALGORITHMS.md 5)
+
+AlgoNode = _algo_node_class()
 
 
 @dataclass
@@ -372,9 +338,18 @@ class RootConfig:
     sweep_mode: str = "retrain"  # [D] retrain | evaluate (EXPERIMENTS.md sweep protocol); presets set it
     env: EnvConfig = field(default_factory=EnvConfig)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
-    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    algo: AlgoConfig = field(default_factory=lambda: METHOD_CONFIGS[AlgoConfig.name]())  # the chosen method's class
     train: TrainConfig = field(default_factory=TrainConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+
+@dataclass
+class ComposedRootConfig(RootConfig):
+    """The schema Hydra composes ``conf/config.yaml`` into (``base_config``): :class:`RootConfig`
+    with the ``algo`` node holding every method's keys (:data:`AlgoNode`); :func:`to_structured`
+    turns it into a :class:`RootConfig` with the chosen method's own class."""
+
+    algo: Any = field(default_factory=AlgoNode)
 
 
 def _sweep_values(sweep_mode: str, values: Any, nominal: Any) -> str:
@@ -396,7 +371,7 @@ def _sweep_values(sweep_mode: str, values: Any, nominal: Any) -> str:
 def register_configs() -> None:
     """Register the schema so ``conf/config.yaml`` (``defaults: [base_config, ...]``) is validated."""
     cs = ConfigStore.instance()
-    cs.store(name="base_config", node=RootConfig)
+    cs.store(name="base_config", node=ComposedRootConfig)
     if not OmegaConf.has_resolver("uavtrack_sweep"):
         OmegaConf.register_new_resolver("uavtrack_sweep", _sweep_values)
 
@@ -510,48 +485,55 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
 def validate_train_config(cfg: "RootConfig") -> None:
     """Range checks of the algo and train nodes; raises :class:`ConfigError`."""
     a, t = cfg.algo, cfg.train
-    _check(a.name in ALGORITHM_NAMES, "algo.name", a.name, f"must be one of {list(ALGORITHM_NAMES)}")
-    _check(0 <= a.gamma < 1, "algo.gamma", a.gamma, "must lie in [0, 1)")
-    _check(a.n_steps >= 1, "algo.n_steps", a.n_steps, "must be >= 1 (1 = one-step targets)")
-    _check(a.n_steps == 1 or a.name in OFF_POLICY_NAMES, "algo.n_steps", a.n_steps,
-           f"must be 1 for algo.name={a.name!r}: n-step targets are for the off-policy methods "
-           f"({', '.join(OFF_POLICY_NAMES)}; MAPPO and IPPO use GAE, gae_lambda)")
-    _check(a.lr > 0, "algo.lr", a.lr, "must be > 0")
-    _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
-           (a.hidden_layers, a.hidden_units), "must both be >= 1")
-    _check(a.n_quantiles >= 1, "algo.n_quantiles", a.n_quantiles, "must be >= 1")
-    _check(a.guide in GUIDES, "algo.guide", a.guide, f"must be one of {list(GUIDES)}")
-    _check(0.0 <= a.guide_fraction <= 1.0, "algo.guide_fraction", a.guide_fraction, "must lie in [0, 1]")
-    _check(a.teacher in GUIDES, "algo.teacher", a.teacher, f"must be one of {list(GUIDES)}")
-    _check(a.teacher_weight >= 0, "algo.teacher_weight", a.teacher_weight, "must be >= 0")
-    _check(a.teacher_margin >= 0, "algo.teacher_margin", a.teacher_margin, "must be >= 0")
-    _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
-    _check(a.huber_eta > 0, "algo.huber_eta", a.huber_eta, "must be > 0")
-    _check(a.mean_mixer in MEAN_MIXERS, "algo.mean_mixer", a.mean_mixer, f"must be one of {list(MEAN_MIXERS)}")
-    _check(a.lambda_opt >= 0, "algo.lambda_opt", a.lambda_opt, "must be >= 0")
-    _check(a.lambda_nopt >= 0, "algo.lambda_nopt", a.lambda_nopt, "must be >= 0")
-    _check(a.joint_hidden_units >= 1, "algo.joint_hidden_units", a.joint_hidden_units, "must be >= 1")
-    _check(a.td_loss in TD_LOSSES, "algo.td_loss", a.td_loss, f"must be one of {list(TD_LOSSES)}")
-    _check(a.target_update_episodes >= 1, "algo.target_update_episodes", a.target_update_episodes, "must be >= 1")
-    _check(a.soft_update_tau is None or 0 < a.soft_update_tau <= 1, "algo.soft_update_tau",
-           a.soft_update_tau, "must lie in (0, 1] or be null")
-    _check(a.grad_clip_norm > 0, "algo.grad_clip_norm", a.grad_clip_norm, "must be > 0")
-    _check(0 <= a.eps_end <= a.eps_start <= 1, "algo.eps_start/eps_end", (a.eps_start, a.eps_end),
-           "must satisfy 0 <= eps_end <= eps_start <= 1")
-    _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
-    _check(a.reward_scale > 0, "algo.reward_scale", a.reward_scale, "must be > 0 (a scale keeps the optimal policy)")
-    _check(a.shaping in SHAPINGS, "algo.shaping", a.shaping, f"must be one of {list(SHAPINGS)}")
-    _check(a.shaping != "expected_cost" or cfg.env.reward.expected_samples > 0, "algo.shaping", a.shaping,
-           "expected_cost needs env.reward.expected_samples >= 1 (its potential is the env's expected cost)")
-    _check(a.shaping_scale >= 0, "algo.shaping_scale", a.shaping_scale, "must be >= 0")
-    _check(a.ppo_epochs >= 1, "algo.ppo_epochs", a.ppo_epochs, "must be >= 1")
-    _check(1 <= a.num_minibatches <= t.frames_per_batch, "algo.num_minibatches", a.num_minibatches,
-           f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")
-    _check(0 < a.clip_epsilon < 1, "algo.clip_epsilon", a.clip_epsilon, "must lie in (0, 1)")
-    _check(a.entropy_coef >= 0, "algo.entropy_coef", a.entropy_coef, "must be >= 0")
-    _check(a.critic_coef > 0, "algo.critic_coef", a.critic_coef, "must be > 0")
-    _check(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must lie in [0, 1]")
-    _check(a.passes >= 1, "algo.passes", a.passes, "must be >= 1 (coordinate-descent sweeps of the planner)")
+    _check(a.name in METHOD_CONFIGS, "algo.name", a.name, f"must be one of {list(METHOD_CONFIGS)}")
+    _check(isinstance(a, METHOD_CONFIGS[a.name]), "algo.name", a.name,
+           f"is not the method of its config class {type(a).__name__} (choose the method with algo=NAME)")
+    own = set(method_keys(a.name))
+
+    def check(key: str, cond: Any, allowed: str, value: Any = None, shown: str | None = None) -> None:
+        """``cond(a)`` for a method that has ``key`` (a key it lacks was refused when composed)."""
+        if key in own:
+            _check(cond(a), f"algo.{shown or key}", getattr(a, key) if value is None else value(a), allowed)
+
+    check("gamma", lambda a: 0 <= a.gamma < 1, "must lie in [0, 1)")
+    check("n_steps", lambda a: a.n_steps >= 1, "must be >= 1 (1 = one-step targets)")
+    check("lr", lambda a: a.lr > 0, "must be > 0")
+    check("hidden_layers", lambda a: a.hidden_layers >= 1 and a.hidden_units >= 1, "must both be >= 1",
+          lambda a: (a.hidden_layers, a.hidden_units), "hidden_layers/hidden_units")
+    check("n_quantiles", lambda a: a.n_quantiles >= 1, "must be >= 1")
+    check("guide", lambda a: a.guide in GUIDES, f"must be one of {list(GUIDES)}")
+    check("guide_fraction", lambda a: 0.0 <= a.guide_fraction <= 1.0, "must lie in [0, 1]")
+    check("teacher", lambda a: a.teacher in GUIDES, f"must be one of {list(GUIDES)}")
+    check("teacher_weight", lambda a: a.teacher_weight >= 0, "must be >= 0")
+    check("teacher_margin", lambda a: a.teacher_margin >= 0, "must be >= 0")
+    check("tau_grid", lambda a: a.tau_grid in TAU_GRIDS, f"must be one of {list(TAU_GRIDS)}")
+    check("huber_eta", lambda a: a.huber_eta > 0, "must be > 0")
+    check("mean_mixer", lambda a: a.mean_mixer in MEAN_MIXERS, f"must be one of {list(MEAN_MIXERS)}")
+    check("mixing_embed_dim", lambda a: a.mixing_embed_dim >= 1, "must be >= 1")
+    check("lambda_opt", lambda a: a.lambda_opt >= 0, "must be >= 0")
+    check("lambda_nopt", lambda a: a.lambda_nopt >= 0, "must be >= 0")
+    check("joint_hidden_units", lambda a: a.joint_hidden_units >= 1, "must be >= 1")
+    check("td_loss", lambda a: a.td_loss in TD_LOSSES, f"must be one of {list(TD_LOSSES)}")
+    check("target_update_episodes", lambda a: a.target_update_episodes >= 1, "must be >= 1")
+    check("soft_update_tau", lambda a: a.soft_update_tau is None or 0 < a.soft_update_tau <= 1,
+          "must lie in (0, 1] or be null")
+    check("grad_clip_norm", lambda a: a.grad_clip_norm > 0, "must be > 0")
+    check("eps_start", lambda a: 0 <= a.eps_end <= a.eps_start <= 1, "must satisfy 0 <= eps_end <= eps_start <= 1",
+          lambda a: (a.eps_start, a.eps_end), "eps_start/eps_end")
+    check("eps_fraction", lambda a: 0 < a.eps_fraction <= 1, "must lie in (0, 1]")
+    check("reward_scale", lambda a: a.reward_scale > 0, "must be > 0 (a scale keeps the optimal policy)")
+    check("shaping", lambda a: a.shaping in SHAPINGS, f"must be one of {list(SHAPINGS)}")
+    check("shaping", lambda a: a.shaping != "expected_cost" or cfg.env.reward.expected_samples > 0,
+          "expected_cost needs env.reward.expected_samples >= 1 (its potential is the env's expected cost)")
+    check("shaping_scale", lambda a: a.shaping_scale >= 0, "must be >= 0")
+    check("ppo_epochs", lambda a: a.ppo_epochs >= 1, "must be >= 1")
+    check("num_minibatches", lambda a: 1 <= a.num_minibatches <= t.frames_per_batch,
+          f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")
+    check("clip_epsilon", lambda a: 0 < a.clip_epsilon < 1, "must lie in (0, 1)")
+    check("entropy_coef", lambda a: a.entropy_coef >= 0, "must be >= 0")
+    check("critic_coef", lambda a: a.critic_coef > 0, "must be > 0")
+    check("gae_lambda", lambda a: 0 <= a.gae_lambda <= 1, "must lie in [0, 1]")
+    check("passes", lambda a: a.passes >= 1, "must be >= 1 (coordinate-descent sweeps of the planner)")
     _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
     _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
            "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")
@@ -605,16 +587,89 @@ def _check_known_keys(node: Any, schema: Any, prefix: str) -> None:
         _check_known_keys(node[key], schema[key], path)
 
 
+def _algo_values(node: Any, prefix: str) -> tuple[type, dict[str, Any]]:
+    """The chosen method's class and the keys ``node`` (an ``algo`` node) sets: ``None`` is the
+    method's own default (the composed node holds every method's keys, unset ones ``None``). A key
+    the method's class lacks raises :class:`ConfigError` naming the key and the method."""
+    values = dict(node) if isinstance(node, dict) else OmegaConf.to_container(node, resolve=True)
+    name = values.get("name", AlgoConfig.name)
+    if name not in METHOD_CONFIGS:
+        raise ConfigError(f"{prefix}.name", name, f"must be one of {list(METHOD_CONFIGS)} (choose with algo=NAME)")
+    keys = method_keys(name)
+    values = {key: value for key, value in values.items() if value is not None}
+    for key, value in values.items():
+        if key not in keys:
+            raise ConfigError(f"{prefix}.{key}", value, f"not a key of algo={name}; its keys: {keys}")
+    return METHOD_CONFIGS[name], values
+
+
 def to_structured(cfg: Any, schema: type = RootConfig, prefix: str = "") -> Any:
     """Merge ``cfg`` (DictConfig, dict or dataclass) into ``schema`` and return the dataclass object.
 
     Unknown keys (also ones forced in with Hydra's ``+``) raise :class:`ConfigError` naming the key;
-    wrong types raise OmegaConf's errors, which name the key too.
+    wrong types raise OmegaConf's errors, which name the key too. The ``algo`` node becomes the
+    chosen method's own class (:data:`~uavtrack_rl.algorithms.configs.METHOD_CONFIGS`): a key of
+    another method is refused naming the key and the method.
     """
-    if isinstance(cfg, schema):
+    if isinstance(cfg, schema) and (schema is not RootConfig or type(cfg.algo) is METHOD_CONFIGS.get(cfg.algo.name)):
         return cfg
-    base = OmegaConf.structured(schema)
+    if schema is AlgoConfig or (isinstance(schema, type) and issubclass(schema, AlgoConfig)):
+        cls, values = _algo_values(cfg if not isinstance(cfg, AlgoConfig) else asdict(cfg), prefix or "algo")
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), values))
+    if isinstance(cfg, RootConfig):
+        cfg = asdict(cfg)
     node = cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg)
+    base = OmegaConf.structured(schema)
+    algo = None
+    if schema is RootConfig:
+        cls, values = _algo_values(node.get("algo", {}), f"{prefix}.algo" if prefix else "algo")
+        algo = OmegaConf.merge(OmegaConf.structured(cls), values)  # types checked as everywhere
+        node = OmegaConf.masked_copy(node, [key for key in node.keys() if key != "algo"])
     _check_known_keys(node, base, prefix)
     merged = OmegaConf.merge(base, node)
+    if algo is not None:
+        merged.algo = algo
     return OmegaConf.to_object(merged)
+
+
+def _hydra_error_line(err: BaseException, overrides: list[str]) -> str:
+    """One line for an error of Hydra's composition: the override's key and value (where the error
+    names one) and the reason, e.g. ``invalid config value algo.lrr=0.1: Key 'lrr' is not in struct``."""
+    cause = err.__cause__ if err.__cause__ is not None else err
+    reason = " ".join(str(cause).split("\n")[0].split())
+    key = getattr(cause, "full_key", None)
+    if key is None and "'" in str(err):  # "Could not override 'algo.lrr'." / "Could not find 'algo/foo'"
+        key = str(err).split("'")[1]
+    message = " ".join(line.strip() for line in str(err).split("\n") if line.strip())
+    if key:
+        for item in overrides:
+            name, sep, value = item.lstrip("+~").partition("=")
+            if sep and name in (key, key.replace("/", ".")):
+                return f"invalid config value {name}={value}: {reason if reason != message else message}"
+    return message if reason in message else f"{message}: {reason}"
+
+
+@contextlib.contextmanager
+def one_line_errors(overrides: list[str]):
+    """Report a bad configuration as a command line user wants it: ``error: <one line>`` on stderr
+    (the key, the value, what is allowed), no traceback, exit status 2. Covers :class:`ConfigError`,
+    the package's other ``invalid config value`` errors and Hydra's composition and override errors;
+    anything else propagates with its traceback."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        yield
+    except ConfigError as err:
+        _exit_with(str(err))
+    except (HydraException, OmegaConfBaseException) as err:
+        _exit_with(_hydra_error_line(err, overrides))
+    except (ValueError, FileNotFoundError) as err:
+        if not str(err).startswith(("invalid config value", "invalid value")):
+            raise
+        _exit_with(" ".join(str(err).split()))
+
+
+def _exit_with(line: str) -> None:
+    print(f"error: {line}", file=sys.stderr)
+    raise SystemExit(2)

@@ -20,14 +20,14 @@ from torch import nn
 from torchrl.modules import MaskedCategorical, MultiAgentMLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from uavtrack_rl.config import AlgoConfig
+from uavtrack_rl.algorithms.configs import MAPPOConfig
 
 GROUP = "agents"
 OBS, MASK, ACTION = (GROUP, "observation"), (GROUP, "action_mask"), (GROUP, "action")
 LOGITS, LOG_PROB, VALUE = (GROUP, "logits"), (GROUP, "action_log_prob"), (GROUP, "state_value")
 
 
-def make_masked_actor(env, cfg: AlgoConfig) -> ProbabilisticActor:
+def make_masked_actor(env, cfg: MAPPOConfig) -> ProbabilisticActor:
     """Per-UAV logits -> ``MaskedCategorical`` (mask from the env) -> ``("agents", "action")``."""
     logits = MultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=env.n_actions, n_agents=env.n_agents,
                            centralized=False, share_params=False, depth=cfg.hidden_layers,
@@ -38,7 +38,7 @@ def make_masked_actor(env, cfg: AlgoConfig) -> ProbabilisticActor:
                               log_prob_key=LOG_PROB, spec=env.full_action_spec[ACTION])
 
 
-def make_critic(env, cfg: AlgoConfig) -> ValueOperator:
+def make_critic(env, cfg: MAPPOConfig) -> ValueOperator:
     """One value per UAV; ``algo.centralized_critic`` = MAPPO (True) or IPPO (False)."""
     net = MultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=1, n_agents=env.n_agents,
                         centralized=cfg.centralized_critic, share_params=False, depth=cfg.hidden_layers,
@@ -46,7 +46,7 @@ def make_critic(env, cfg: AlgoConfig) -> ValueOperator:
     return ValueOperator(net, in_keys=[OBS], out_keys=[VALUE])
 
 
-def make_ppo_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg: AlgoConfig) -> ClipPPOLoss:
+def make_ppo_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg: MAPPOConfig) -> ClipPPOLoss:
     """``ClipPPOLoss`` on the ``agents`` group with ``GAE(gamma, lambda)`` as its value estimator."""
     loss = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_bonus=cfg.entropy_coef > 0,
                        entropy_coeff=cfg.entropy_coef, critic_coeff=cfg.critic_coef,

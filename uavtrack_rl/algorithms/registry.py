@@ -23,7 +23,9 @@ from torchrl.objectives.utils import TargetNetUpdater
 from uavtrack_rl.algorithms.guided import GuidedExploration, TeacherLabels
 from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy, estimate_planner
-from uavtrack_rl.config import AlgoConfig
+from uavtrack_rl.algorithms.configs import (METHOD_CONFIGS, AlgoConfig, IDQNConfig, IPPOConfig, MAPPOConfig,
+                                            PlannerConfig, PursuitConfig, QMIXConfig, QTRANConfig, RandomConfig,
+                                            VDNConfig, ZDRLConfig)
 from uavtrack_rl.envs import UAVTrackingEnv
 from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_q_value_policy,
                                   make_qtran_networks, make_zd_mixer_module, make_zdrl_actor)
@@ -219,25 +221,45 @@ def build_random(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Alg
     return Algorithm("random", RandomPolicy(env))
 
 
-ALGORITHMS: dict[str, Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]] = {
-    "zdrl": build_zdrl,
-    "vdn": build_mixer_method,
-    "qmix": build_mixer_method,
-    "idqn": build_idqn,
-    "mappo": build_ppo,
-    "ippo": build_ppo,
-    "qtran": build_qtran,
-    "pursuit": build_pursuit,
-    "random": build_random,
-    "planner": build_planner,
+Builder = Callable[[UAVTrackingEnv, AlgoConfig, int], Algorithm]
+#: Each method's config class (:mod:`uavtrack_rl.algorithms.configs`) -> its builder.
+BUILDERS: dict[type[AlgoConfig], Builder] = {
+    ZDRLConfig: build_zdrl,
+    VDNConfig: build_mixer_method,
+    QMIXConfig: build_mixer_method,
+    IDQNConfig: build_idqn,
+    MAPPOConfig: build_ppo,
+    IPPOConfig: build_ppo,
+    QTRANConfig: build_qtran,
+    PursuitConfig: build_pursuit,
+    RandomConfig: build_random,
+    PlannerConfig: build_planner,
 }
+
+
+@dataclass(frozen=True)
+class Method:
+    """A registry entry: the method's builder, its config class and whether it learns off-policy."""
+
+    build: Builder
+    config: type[AlgoConfig]
+
+    @property
+    def off_policy(self) -> bool:
+        return self.config.off_policy
+
+
+#: The registry, name -> :class:`Method`; its names are those of ``METHOD_CONFIGS`` (``algo=NAME``).
+ALGORITHMS: dict[str, Method] = {name: Method(BUILDERS[cls], cls) for name, cls in METHOD_CONFIGS.items()}
+if set(BUILDERS) != set(METHOD_CONFIGS.values()):  # a config class without a method or the reverse
+    raise ImportError(f"builders and config classes differ: {set(BUILDERS) ^ set(METHOD_CONFIGS.values())}")
 
 
 def build_algorithm(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
     """The registry entry for ``cfg.name`` built on ``env`` (its specs size the networks)."""
     if cfg.name not in ALGORITHMS:
         raise ValueError(f"invalid config value algo.name={cfg.name!r}: must be one of {sorted(ALGORITHMS)}")
-    return _with_teacher(env, cfg, ALGORITHMS[cfg.name](env, cfg, total_frames))
+    return _with_teacher(env, cfg, ALGORITHMS[cfg.name].build(env, cfg, total_frames))
 
 
-__all__ = ["Algorithm", "ALGORITHMS", "build_algorithm"]
+__all__ = ["Algorithm", "ALGORITHMS", "BUILDERS", "Method", "build_algorithm"]

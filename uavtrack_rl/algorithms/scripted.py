@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from uavtrack_rl.config import AlgoConfig
+from uavtrack_rl.algorithms.configs import AlgoConfig, PlannerConfig
 from uavtrack_rl.envs.planning import CRLBPlanner
 from uavtrack_rl.sim import wrap_angle
 
@@ -93,7 +93,7 @@ class PlannerPolicy(CRLBPlanner):
         passes: config ``algo.passes``, coordinate-descent sweeps over the UAVs (>= 1).
     """
 
-    def __init__(self, env, oracle: bool = AlgoConfig.oracle, passes: int = AlgoConfig.passes):
+    def __init__(self, env, oracle: bool = PlannerConfig.oracle, passes: int = PlannerConfig.passes):
         super().__init__(env, passes, "algo.passes")
         self.env, self.oracle = env, bool(oracle)
         self.episode_slots = env.cfg.episode_slots

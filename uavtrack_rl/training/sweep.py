@@ -35,9 +35,9 @@ from tensordict import TensorDictBase
 
 from uavtrack_rl import CONF_DIR
 from uavtrack_rl.algorithms import ALGORITHMS, build_algorithm
+from uavtrack_rl.algorithms.configs import method_config
 from uavtrack_rl.config import (
     SPACE_KEYS,
-    AlgoConfig,
     ConfigError,
     RootConfig,
     evaluation_config,
@@ -165,7 +165,7 @@ def evaluate_scenario(policy_for: Callable[[UAVTrackingEnv], Policy], cfg: RootC
     metrics, rollout = evaluate(policy_for(env), env, t.eval_seed)
     record: dict[str, Any] = {"eval": metrics, "reference": {}}
     for name in reference_names() if references is None else references:
-        policy = build_algorithm(env, AlgoConfig(name=name), t.total_frames).policy
+        policy = build_algorithm(env, method_config(name), t.total_frames).policy
         with torch.random.fork_rng():  # the same random actions as the trainer's reference runs
             torch.manual_seed(t.eval_seed)
             record["reference"][name] = evaluate(policy, env, t.eval_seed)[0]

@@ -1,0 +1,50 @@
+"""Train one method on one scenario: ``python -m uavtrack_rl.train algo=zdrl env=s_curve`` (``-m``
+sweeps), also ``uavtrack-train ...`` and ``python train.py ...`` in a checkout.
+
+A run writes into its Hydra run directory: TensorBoard events, ``checkpoint.pt``, ``results.json``.
+Continue a killed run with ``python -m uavtrack_rl.train resume=<run dir>``. A bad config value
+(or override) stops the command with one line on stderr naming the key, the value and what is
+allowed, and exit status 2; ``HYDRA_FULL_ERROR=1`` shows the full traceback instead.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from uavtrack_rl import CONF_DIR
+from uavtrack_rl.config import one_line_errors
+
+
+@hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
+def _train(cfg: DictConfig) -> float:
+    from uavtrack_rl.training import run
+
+    hydra_cfg = HydraConfig.get()
+    choices = {k: v for k, v in hydra_cfg.runtime.choices.items() if not k.startswith("hydra") and v is not None}
+    results = run(cfg, hydra_cfg.runtime.output_dir, choices=choices)
+    print(f"final eval: mean error {results['eval']['error_m']:.2f} m, median {results['eval']['error_median_m']:.2f} m, "
+          f"CRLB {results['eval']['crlb_m']:.2f} m | "
+          + ", ".join(f"{name} {ref['error_m']:.2f} m" for name, ref in results["reference"].items()))
+    return results["eval"]["error_m"]
+
+
+def main() -> None:
+    """The command line (``uavtrack-train``, ``python -m uavtrack_rl.train``, ``python train.py``)."""
+    if os.environ.get("HYDRA_FULL_ERROR") == "1":
+        _train()
+        return
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra re-raises, so the error is reported here, in one line
+    try:
+        with one_line_errors(sys.argv[1:]):
+            _train()
+    finally:
+        os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+if __name__ == "__main__":
+    main()
