@@ -27,6 +27,34 @@ def env_mask(batch: int) -> torch.Tensor:
     return rows.expand(batch, A, U)
 
 
+VALUE_RTOL, VALUE_ATOL = 1e-5, 1e-4  # the head's values against the full head's (another kernel)
+
+
+def assert_same_greedy(action: torch.Tensor, expected: torch.Tensor, values: torch.Tensor,
+                       mask: torch.Tensor | None, atol: float = VALUE_ATOL) -> None:
+    """``action`` is the reference's greedy ``expected`` wherever that is decided beyond rounding.
+
+    The two come from different kernels (the head's allowed rows against the full matmul, or a
+    mean over quantiles in another order), whose values agree to ``VALUE_RTOL``/``VALUE_ATOL``, not
+    to the last bit: where the best two allowed reference ``values`` are closer than that (``atol``:
+    for values of order 1e-2, as a fresh network's, 1e-6 is still about 1,000 float32 ulps), which one
+    wins depends on the CPU's summation order. There ``action`` may differ, but only to an allowed
+    action whose reference value is within the tolerance of the maximum; such near-ties are rare
+    (fewer than 1 % of the decisions), so the check keeps its bite.
+    """
+    if action.numel() == 0:
+        return
+    masked = values if mask is None else values.masked_fill(~mask, -torch.inf)
+    top = masked.topk(2, dim=-1).values
+    tol = atol + VALUE_RTOL * top[..., 0].abs()
+    near_tie = (top[..., 0] - top[..., 1]) <= tol
+    assert near_tie.float().mean() < 0.01
+    chosen = masked.gather(-1, action.clamp_min(0).unsqueeze(-1)).squeeze(-1)
+    differs = action != expected
+    assert not (differs & ~near_tie).any(), f"{int((differs & ~near_tie).sum())} decided actions differ"
+    assert ((top[..., 0] - chosen) <= tol)[differs].all(), "an action differs to one that is not maximal"
+
+
 def reference(values: torch.Tensor, mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
     """TorchRL's QValueModule (categorical): action and chosen value."""
     qvalue = QValueModule(action_space="categorical", action_mask_key="mask" if mask is not None else None)
@@ -66,11 +94,12 @@ def test_action_and_value_equal_the_full_heads(kind, seed):
     obs = 3 * torch.randn(batch, A, OBS)
     with torch.no_grad():
         action, value = MaskedGreedyHead(mlp)(obs, mask)
-        expected_action, expected_value = reference(mlp(obs), mask)
+        full = mlp(obs)
+        expected_action, expected_value = reference(full, mask)
     assert action.shape == (batch, A) and action.dtype == torch.int64 and action.is_contiguous()
     assert value.shape == (batch, A, 1)
-    assert torch.equal(action, expected_action)  # 20,480 decisions
-    torch.testing.assert_close(value, expected_value, rtol=1e-5, atol=1e-4)
+    assert_same_greedy(action, expected_action, full, mask)  # 20,480 decisions
+    torch.testing.assert_close(value, expected_value, rtol=VALUE_RTOL, atol=VALUE_ATOL)
     if mask is not None:
         assert mask.gather(-1, action.unsqueeze(-1)).all()
 
@@ -111,9 +140,10 @@ def test_zdrl_head_is_the_quantile_mean():
     obs, mask = 3 * torch.randn(2048, A, OBS), env_mask(2048)
     with torch.no_grad():
         action, value = MaskedGreedyHead(net)(obs, mask)
-        expected_action, expected_value = reference(net(obs).mean(-1), mask)
-    assert torch.equal(action, expected_action)
-    torch.testing.assert_close(value, expected_value, rtol=1e-5, atol=1e-4)
+        means = net(obs).mean(-1)
+        expected_action, expected_value = reference(means, mask)
+    assert_same_greedy(action, expected_action, means, mask)
+    torch.testing.assert_close(value, expected_value, rtol=VALUE_RTOL, atol=VALUE_ATOL)
 
 
 def test_policies_act_alike_and_refuse_an_empty_mask():
@@ -127,7 +157,8 @@ def test_policies_act_alike_and_refuse_an_empty_mask():
     td = TensorDict({"agents": TensorDict({"observation": torch.randn(512, A, OBS), "action_mask": env_mask(512)},
                                           [512, A])}, [512])
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        assert torch.equal(fast(td.clone())["agents", "action"], full(td.clone())["agents", "action"])
+        assert_same_greedy(fast(td.clone())["agents", "action"], full(td.clone())["agents", "action"],
+                           mlp(td["agents", "observation"]), td["agents", "action_mask"])
         assert ("agents", "action_value") not in fast(td.clone()).keys(True)
     empty = torch.zeros(A, U, dtype=torch.bool)
     empty[:-1] = True
@@ -150,8 +181,9 @@ def test_rows_computes_the_asked_entries_as_the_full_call(kind, share):
     with torch.no_grad():
         full_action, full_value = MaskedGreedyHead(mlp)(obs, mask)
         action, value = MaskedGreedyHead(mlp)(obs, mask, rows=rows)
-    assert torch.equal(action[rows], full_action[rows])
-    torch.testing.assert_close(value[rows], full_value[rows], rtol=1e-5, atol=1e-4)
+        values = mlp(obs)
+    assert_same_greedy(action[rows], full_action[rows], values[rows], None if mask is None else mask[rows])
+    torch.testing.assert_close(value[rows], full_value[rows], rtol=VALUE_RTOL, atol=VALUE_ATOL)
     assert (action[~rows] == -1).all() and (value[~rows] == 0).all()
     assert torch.equal(MaskedGreedyHead(mlp, return_value=False)(obs, mask, rows=rows), action)
 
@@ -187,7 +219,9 @@ def test_greedy_where_not_exploring_takes_the_sequences_actions(kind, eps):
             expected = sequence(td.clone())["agents", "action"]
             torch.manual_seed(seed)
             got = explore(td.clone())
-            assert torch.equal(got["agents", "action"], expected)
+            # the same draws; a greedy entry may differ only at a near-tie of two kernels' values
+            assert_same_greedy(got["agents", "action"], expected, mlp(td["agents", "observation"]),
+                               td["agents", "action_mask"])
             assert ("agents", "chosen_action_value") not in got.keys(True)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             assert torch.equal(explore(td.clone())["agents", "action"], greedy(td.clone())["agents", "action"])
@@ -216,16 +250,18 @@ def test_zdrl_acting_head_follows_a_fused_adam_step_and_a_loss_load_state_dict()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return a.policy(td.clone())["agents", "action"]
 
-    def expected(n):  # the masked argmax of the quantile means on the full U x N head
+    def check(action, n):  # the masked argmax of the quantile means on the full U x N head
         with torch.no_grad():
-            return reference(n(td["agents", "observation"]).mean(-1), td["agents", "action_mask"])[0]
+            means = n(td["agents", "observation"]).mean(-1)
+            assert_same_greedy(action, reference(means, td["agents", "action_mask"])[0], means,
+                               td["agents", "action_mask"], atol=1e-6)
 
-    assert torch.equal(greedy(algo), expected(net))
+    check(greedy(algo), net)
     optim = torch.optim.Adam(algo.loss.parameters(), lr=0.5, fused=True)
     net.chosen_quantiles(td["agents", "observation"], greedy(algo)).square().mean().backward()
     optim.step()
     after_step = greedy(algo)
-    assert torch.equal(after_step, expected(net))
+    check(after_step, net)
     algo.loss.load_state_dict(other.loss.state_dict())
     loaded = greedy(algo)
     assert torch.equal(loaded, greedy(other)) and not torch.equal(loaded, after_step)
