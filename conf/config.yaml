@@ -8,7 +8,7 @@ defaults:
   - channel: paper
   - algo: zdrl
   - preset: quick
-  - recipe: planner_hint   # [D] the learning recipe (conf/recipe/): planner_hint (issue 8) | paper (the literal setting) | planner_teacher
+  - recipe: planner_hint   # [D] the learning recipe (conf/recipe/): planner_hint (issue 8) | paper (the literal setting)
 
 seed: 0
 device: cpu

@@ -2,9 +2,8 @@
 
 The bar (issues 3 and 6): ZD-RL, VDN, QTRAN and MAPPO as the paper trains them (``recipe=paper``) each
 cut the mean evaluation error by at least 20 % relative to the random policy on the same evaluation
-scenarios. Pursuit's figure is printed beside them. Issue 8's: with the planner as teacher
-(``recipe=planner_teacher``), and with the project's default (``recipe=planner_hint``), ZD-RL beats
-pursuit on the CI scenario.
+scenarios. Pursuit's figure is printed beside them. With the project's default
+(``recipe=planner_hint``) ZD-RL beats pursuit on the CI scenario.
 """
 
 from __future__ import annotations
@@ -50,22 +49,6 @@ def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward
           f"{pursuit_sum:.1f} m, planner {ref['planner']['reward_sum']:.1f} m: {100 * fraction:.0f} % of pursuit's gain")
     assert pursuit_sum > random_sum
     assert fraction >= 0.8
-
-
-@pytest.mark.slow
-def test_zdrl_with_the_planner_teacher_beats_pursuit_on_the_ci_scenario(tmp_path):
-    """Issue 8: ``recipe=planner_teacher`` (the planner labels every collected state, DQfD's
-    large-margin loss, the estimate and teammates in the body frame, 32 updates per batch) on the CI
-    budget, judged on 1,024 evaluation scenarios (64 are too few to rank policies a few per cent
-    apart). Measured: 36.7 m (seed 0; 36.1 seed 1) against pursuit's 37.3 and the planner's 32.1;
-    the paper's ZD-RL on the same budget 40.1."""
-    cfg = compose_config(["algo=zdrl", "preset=ci_learn", "recipe=planner_teacher", "train.eval_episodes=1024"])
-    results = Trainer(cfg, tmp_path).train()
-    ref = results["reference"]
-    learned = results["eval"]["error_m"]
-    print(f"zdrl + planner teacher: {learned:.1f} m, pursuit {ref['pursuit']['error_m']:.1f} m, planner "
-          f"{ref['planner']['error_m']:.1f} m, random {ref['random']['error_m']:.1f} m")
-    assert learned < ref["pursuit"]["error_m"]
 
 
 @pytest.mark.slow
