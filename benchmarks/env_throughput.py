@@ -21,7 +21,6 @@ import torch
 
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.localization import tswls
-from uavtrack_rl.training.runtime import keep_freed_memory
 
 
 def _sync(device: str) -> None:
@@ -97,18 +96,15 @@ def step_over_tswls(num_envs: int, device: str, steps: int, overrides: list[str]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (CI machine: 2)")
-    parser.add_argument("--no-malloc-tuning", action="store_true",
-                        help="glibc's malloc defaults (the trainer's train.malloc_tuning=false)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 256, 4096, 16384])
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--ratio-steps", type=int, default=200, help="alternated step/TSWLS pairs at E=4096")
     parser.add_argument("--overrides", nargs="*", default=["env=s_curve"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    malloc_tuned = not args.no_malloc_tuning and keep_freed_memory()
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     result: dict = {"threads": args.threads, "cpu": platform.processor() or platform.machine(),
-                    "torch": torch.__version__, "malloc_tuned": malloc_tuned, "steps_per_s": {}}
+                    "torch": torch.__version__, "steps_per_s": {}}
     print(f"{'device':>6} {'E':>6} {'step ms':>9} {'scenario-steps/s':>17}")
     for device in devices:
         result["steps_per_s"][device] = {}
@@ -131,7 +127,6 @@ def main() -> None:
         print(line)
     result["loadavg"] = os.getloadavg()[0]
     print(f"load average (1 min): {result['loadavg']:.1f}")
-    print(f"malloc tuning (train.malloc_tuning): {'on' if malloc_tuned else 'off'}")
     print(json.dumps(result))
 
 

@@ -24,7 +24,6 @@ from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import to_structured
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.objectives import TeacherMarginLoss, online_action_values
-from uavtrack_rl.training.runtime import keep_freed_memory
 
 NUM_ENVS, BATCH_SIZE = 512, 512
 
@@ -36,7 +35,6 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    keep_freed_memory()
     for method in args.methods:
         steppers = {}
         for setting in ("none", "separate", "shared"):

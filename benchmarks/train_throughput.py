@@ -45,7 +45,6 @@ from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.modules import MaskedQuantileMean
 from uavtrack_rl.objectives import total_loss
 from uavtrack_rl.training.loops import learning_rewards, replay_rows
-from uavtrack_rl.training.runtime import keep_freed_memory
 
 METHODS = ("zdrl", "vdn", "qmix", "idqn", "qtran")
 ACTION, MASK = ("agents", "action"), ("agents", "action_mask")
@@ -195,8 +194,6 @@ def bench(method: str, num_envs: int, args) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (CI machine: 2)")
-    parser.add_argument("--no-malloc-tuning", action="store_true",
-                        help="glibc's malloc defaults (the trainer's train.malloc_tuning=false)")
     parser.add_argument("--methods", nargs="+", default=list(METHODS))
     parser.add_argument("--ppo-methods", nargs="*", default=["mappo"], help="on-policy methods (update time)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096], help="scenario counts E")
@@ -214,9 +211,8 @@ def main() -> None:
     parser.add_argument("--overrides", nargs="*", default=["env=s_curve"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    malloc_tuned = not args.no_malloc_tuning and keep_freed_memory()
     result: dict = {"threads": args.threads, "cpu": platform.processor() or platform.machine(),
-                    "torch": torch.__version__, "malloc_tuned": malloc_tuned, "eps": args.eps, "loadavg_start": os.getloadavg()[0],
+                    "torch": torch.__version__, "eps": args.eps, "loadavg_start": os.getloadavg()[0],
                     "methods": {}}
     head = f"{'method':>6} {'E':>5} {'bare env':>10} {'greedy+env':>11} {'eps+env':>10} {'eps/bare':>8} {'collector':>10}"
     if args.reference:
@@ -264,7 +260,6 @@ def main() -> None:
     for bar, ok in bars.items():
         print(f"  [{'ok' if ok else 'MISSED'}] {bar}")
     result["bars"] = bars
-    print(f"malloc tuning (train.malloc_tuning): {'on' if malloc_tuned else 'off'}")
     print(json.dumps(result))
 
 
