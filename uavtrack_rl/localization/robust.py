@@ -15,7 +15,7 @@ minimum hundreds of metres away with an equally small (sometimes smaller) residu
 
 1. *Candidates*: the TSWLS stage-2 estimate (without TSWLS's failure rule) and, when given, the
    BS's previous estimate (the target moves ``v dt`` per slot; a tracking filter passes its
-   prediction instead); optionally the stage-1 estimate.
+   prediction instead).
 2. *Refinement*: ``max_steps`` Levenberg-Marquardt steps on ``C`` from each candidate,
    ``(N + lambda diag(N)) delta = J^T W res`` with ``N = J^T W J``, ``W = diag(1 / sigma_m^2)``
    and Jacobian rows ``g_m`` (SPEC 6.2). A step is kept only where it lowers ``C`` (divergence
@@ -268,8 +268,7 @@ class RobustResult(NamedTuple):
         failed: ``(E,)`` bool, the ``localization_failed`` flag (see the module docstring).
         cost: ``(E,)`` ``C`` at ``position`` (refine dtype).
         gated: ``(E,)`` bool, some candidate passed the residual gate.
-        candidate: ``(E,)`` long, the chosen candidate: 0 TSWLS stage 2, 1 previous estimate,
-            2 stage 1 (when ``use_stage1``).
+        candidate: ``(E,)`` long, the chosen candidate: 0 TSWLS stage 2, 1 previous estimate.
         converged: ``(E,)`` bool, the chosen candidate converged.
         fisher: `Sym3` of ``(E,)`` m^-2, the Fisher information at ``position`` (refine dtype).
         tswls: the `TSWLSResult` of the stage-2 candidate (its ``cond``, ``stage1``).
@@ -297,7 +296,6 @@ def ml_localize(
     motion_scale_m: float = DEFAULT_MOTION_SCALE_M,
     step_tol_m: float = DEFAULT_STEP_TOL_M,
     cond_max: float = DEFAULT_COND_MAX,
-    use_stage1: bool = False,
     compute_dtype: torch.dtype | None = torch.float64,
     refine_dtype: torch.dtype | None = None,
 ) -> RobustResult:
@@ -315,7 +313,6 @@ def ml_localize(
         motion_scale_m: length scale of the motion term (``localization.motion_scale_m``).
         step_tol_m: convergence tolerance (``localization.ml_step_tol_m``).
         cond_max: flag rows whose TSWLS stage-1 condition estimate exceeds it (coplanar UAVs).
-        use_stage1: also refine the TSWLS stage-1 estimate as a candidate.
         compute_dtype: dtype of the TSWLS candidate's arithmetic (None: the input dtype); float64
             by default, as `tswls`: its normal equations square the condition number.
         refine_dtype: dtype of the refinement, the gate and the choice (None: the input dtype,
@@ -354,10 +351,8 @@ def ml_localize(
     starts = [local(ts.position)]
     if previous is not None:
         starts.append(local(previous))
-    if use_stage1:
-        starts.append(local(ts.stage1))
     fits = [levenberg_marquardt(frame, s, max_steps, step_tol_m=step_tol_m) for s in starts]
-    # outlier gate and choice (module docstring, steps 3-4), candidate by candidate (K <= 3)
+    # outlier gate and choice (module docstring, steps 3-4), candidate by candidate (K <= 2)
     gate = chi_square_quantile(gate_prob, max(num_receivers - 3, 1))
     reference = starts[1] if previous is not None else None
 
@@ -386,10 +381,8 @@ def ml_localize(
     finite = (total - total) == 0  # False where any entry is NaN or infinite
     failed = ~any_gated | ~(ts.cond.to(work) <= cond_max) | ~(det > 0) | ~finite
     estimate = torch.add(origin, torch.nan_to_num(position, nan=0.0, posinf=0.0, neginf=0.0).T)
-    # candidate labels: 0 stage 2, 1 previous, 2 stage 1 (even without a previous estimate)
-    label = choice if previous is not None else torch.where(choice > 0, choice + 1, choice)
     return RobustResult(
         position=estimate.to(out_dtype), failed=failed, cost=cost, gated=any_gated,
-        candidate=label, converged=converged, fisher=fisher, tswls=ts,
+        candidate=choice, converged=converged, fisher=fisher, tswls=ts,
     )
 
