@@ -83,32 +83,3 @@ def test_vdn_loss_and_gradients_are_unchanged():
         value.backward()
         grads.append(torch.cat([p.grad.reshape(-1) for p in loss.local_value_network_params.values(True, True)]))
     torch.testing.assert_close(grads[1], grads[0], rtol=1e-5, atol=1e-7)
-
-
-def test_layer_norm_option_keeps_the_stacked_form_and_its_outputs():
-    """algo.layer_norm: a parameter-free LayerNorm before each hidden ReLU, still evaluated as batched
-    matmuls (the same outputs as MultiAgentMLP's vmap) and normalising each agent's hidden row."""
-    from uavtrack_rl.modules import layer_norm_kwargs
-
-    reference, stacked = twins(centralized=False, share_params=False, activation_class=torch.nn.ReLU,
-                               **layer_norm_kwargs(64, True))
-    assert stacked.stacked
-    assert any(isinstance(m, torch.nn.LayerNorm) for m in stacked._empty_net)
-    obs = torch.randn(9, A, OBS)
-    torch.testing.assert_close(stacked(obs), reference(obs), rtol=1e-5, atol=1e-5)
-    hidden, _ = stacked.hidden(obs)
-    assert (hidden >= 0).all()  # ReLU after the norm
-    assert layer_norm_kwargs(64, False) == {}
-
-
-def test_layer_norm_config_reaches_every_value_network():
-    from uavtrack_rl.algorithms import build_algorithm
-    from uavtrack_rl.config import to_structured
-    from uavtrack_rl.envs import compose_config, make_env
-
-    for method in ("zdrl", "vdn", "idqn"):
-        cfg = to_structured(compose_config([f"algo={method}", "algo.layer_norm=true"]))
-        algo = build_algorithm(make_env(cfg, num_envs=2), cfg.algo, total_frames=1000)
-        net = algo.policy[0].module.net
-        mlp = getattr(net, "mlp", net)
-        assert any(isinstance(m, torch.nn.LayerNorm) for m in mlp._empty_net), method

@@ -572,29 +572,3 @@ def test_paper_grid_top_atom_biases_the_mean_upward():
             z_total = quantiles[0, a0] + quantiles[1, a1]
             assert z_total.mean().item() > a0 + a1 + 0.1
             assert z_total.max().item() > a0 + a1 + 2 * 0.5  # above the noise's 97.7 % quantile
-
-
-def test_dueling_head_is_value_plus_centred_advantage():
-    """algo.dueling: Z(o, a) = V(o) + A(o, a) - mean_a A(o, a) per quantile, from U + 1 blocks of the
-    last layer; the chosen-action path, the quantile mean and the greedy head all read that head, and
-    the value block gets a gradient from every action."""
-    torch.manual_seed(0)
-    net = QuantileAgentNet(OBS, A, U, N, dueling=True)
-    layer = net.mlp.params[net.mlp.head_key]
-    assert layer["weight"].shape[1] == (U + 1) * N
-    obs = torch.randn(16, A, OBS)
-    hidden, _ = net.hidden(obs)
-    raw = (torch.baddbmm(layer["bias"].unsqueeze(1), hidden, layer["weight"].transpose(1, 2))
-           .transpose(0, 1).unflatten(-1, (U + 1, N)))  # (B, A, U + 1, N)
-    adv, value = raw[..., :-1, :], raw[..., -1:, :]
-    expected = value + adv - adv.mean(-2, keepdim=True)
-    out = net(obs)
-    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
-    action = torch.randint(U, (16, A))
-    chosen = net.chosen_quantiles(obs, action)
-    torch.testing.assert_close(chosen, out.gather(-2, action[..., None, None].expand(16, A, 1, N)).squeeze(-2),
-                               rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(net.action_means(obs), out.mean(-1), rtol=1e-5, atol=1e-5)
-    chosen.sum().backward()
-    grad = layer["weight"].grad.unflatten(1, (U + 1, N))
-    assert grad[:, -1].abs().sum() > 0  # the value block learns from every sample

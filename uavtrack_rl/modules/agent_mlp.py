@@ -17,20 +17,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.modules import MultiAgentMLP
 
-__all__ = ["StackedMultiAgentMLP", "layer_norm_kwargs"]
-
-
-def layer_norm_kwargs(num_cells: int | list[int], enabled: bool) -> dict:
-    """``MultiAgentMLP`` keyword arguments for a parameter-free ``LayerNorm`` before every hidden
-    activation (``algo.layer_norm``; none when not ``enabled``). Parameter-free, so the stacked
-    evaluation below still applies: it normalises each row of the agent-major ``(A, B', H)``
-    activations over ``H``, as the per-agent network does."""
-    if not enabled:
-        return {}
-    width = num_cells if isinstance(num_cells, int) else num_cells[0]
-    if not isinstance(num_cells, int) and len(set(num_cells)) != 1:
-        raise ValueError(f"layer_norm needs equal hidden widths, got {num_cells}")
-    return {"norm_class": nn.LayerNorm, "norm_kwargs": {"normalized_shape": width, "elementwise_affine": False}}
+__all__ = ["StackedMultiAgentMLP"]
 
 
 class StackedMultiAgentMLP(MultiAgentMLP):

@@ -29,7 +29,7 @@ from torchrl.data import Composite
 from torchrl.modules import MLP
 
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
-from uavtrack_rl.modules.quantile import make_q_policies
+from uavtrack_rl.modules.q_policies import make_q_policies
 
 __all__ = ["JointActionValueNet", "QTranNetworks", "make_qtran_networks"]
 

@@ -16,21 +16,18 @@ from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.data import Categorical, Composite
-from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP, layer_norm_kwargs
-from uavtrack_rl.modules.exploration import MaskedEGreedyModule
-from uavtrack_rl.modules.greedy import FastQValueModule, GreedyWhereNotExploring, MaskedGreedyHead
+from torchrl.data import Composite
+
+from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
+from uavtrack_rl.modules.q_policies import make_q_policies
 
 __all__ = [
     "QuantileAgentNet",
     "MaskedQuantileMean",
     "ZDRLActor",
-    "make_agents_action_spec",
-    "make_q_policies",
-    "make_q_value_policy",
     "make_zdrl_actor",
 ]
 
@@ -110,8 +107,6 @@ class QuantileAgentNet(nn.Module):
         depth: number of hidden layers (paper Table III: 2).
         num_cells: neurons per hidden layer (paper Table III: 64).
         activation_class: hidden activation (parameter-free).
-        layer_norm: a parameter-free LayerNorm before each hidden activation.
-        dueling: the head as a state value plus mean-centred advantages (see :meth:`_head`).
         device: where the parameters live.
 
     Shapes:
@@ -137,8 +132,6 @@ class QuantileAgentNet(nn.Module):
         depth: int = 2,
         num_cells: int | Sequence[int] = 64,
         activation_class: type[nn.Module] = nn.ReLU,
-        layer_norm: bool = False,
-        dueling: bool = False,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
@@ -146,10 +139,9 @@ class QuantileAgentNet(nn.Module):
         self.n_agents = n_agents
         self.n_actions = n_actions
         self.n_quantiles = n_quantiles
-        self.dueling = dueling
         self.mlp = StackedMultiAgentMLP(
             n_agent_inputs=obs_dim,
-            n_agent_outputs=(n_actions + dueling) * n_quantiles,
+            n_agent_outputs=n_actions * n_quantiles,
             n_agents=n_agents,
             centralized=False,
             share_params=False,
@@ -157,27 +149,16 @@ class QuantileAgentNet(nn.Module):
             num_cells=num_cells,
             activation_class=activation_class,
             device=device,
-            **layer_norm_kwargs(num_cells, layer_norm),
         )
         if not self.mlp.stacked:
             raise TypeError("QuantileAgentNet supports Linear layers + parameter-free activations only.")
         self._head_key = self.mlp.head_key
 
     def _head(self, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)``.
-
-        With ``dueling`` the last layer has ``U + 1`` blocks of ``N`` rows, advantages then the
-        state value, and the head is ``Z(o, a) = V(o) + A(o, a) - mean_a' A(o, a')``: still linear
-        in the last hidden layer, so it is formed here from the rows (Wang et al. 2016 per quantile).
-        """
+        """Head weight ``(A, U, N, H)`` and bias ``(A, U, N)`` (views of the last layer's)."""
         layer = params[self._head_key]
-        blocks = (self.n_actions + self.dueling, self.n_quantiles)
-        weight, bias = layer["weight"].unflatten(1, blocks), layer["bias"].unflatten(1, blocks)
-        if self.dueling:
-            adv_w, adv_b = weight[:, :-1], bias[:, :-1]
-            weight = adv_w - adv_w.mean(1, keepdim=True) + weight[:, -1:]
-            bias = adv_b - adv_b.mean(1, keepdim=True) + bias[:, -1:]
-        return weight, bias
+        blocks = (self.n_actions, self.n_quantiles)
+        return layer["weight"].unflatten(1, blocks), layer["bias"].unflatten(1, blocks)
 
     def hidden(
         self, observation: torch.Tensor, params: TensorDictBase | None = None
@@ -337,123 +318,6 @@ class ZDRLActor(NamedTuple):
     exploration_policy: TensorDictSequential
 
 
-def make_agents_action_spec(
-    n_agents: int,
-    n_actions: int,
-    *,
-    batch_shape: Sequence[int] = (),
-    group: str = "agents",
-    device: torch.device | str | None = None,
-) -> Composite:
-    """A Composite action spec with the agent group, as QValueModule and EGreedyModule need it.
-
-    The group Composite has shape ``(*batch_shape, A)`` so that exploration draws one coin per
-    agent, not one per scenario (ALGORITHMS.md 5).
-
-    Args:
-        n_agents: number of agents ``A``.
-        n_actions: number of (padded) actions ``U``.
-        batch_shape: leading env batch, e.g. ``(E,)`` for E scenarios; ``()`` for none.
-        group: name of the agent group.
-        device: spec device.
-
-    Returns:
-        ``Composite({group: Composite({"action": Categorical(U, shape=(*batch_shape, A))},
-        shape=(*batch_shape, A))}, shape=batch_shape)``.
-    """
-    batch_shape = torch.Size(batch_shape)
-    group_shape = torch.Size((*batch_shape, n_agents))
-    action = Categorical(n_actions, shape=group_shape, dtype=torch.int64, device=device)
-    return Composite(
-        {group: Composite({"action": action}, shape=group_shape, device=device)},
-        shape=batch_shape,
-        device=device,
-    )
-
-
-def make_q_value_policy(
-    value_network: TensorDictModuleBase,
-    action_spec_composite: Composite,
-    *,
-    group: str = "agents",
-    action_mask_key: NestedKey | None = None,
-) -> TensorDictSequential:
-    """``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule` (as
-    :class:`~uavtrack_rl.modules.FastQValueModule`): the masked values of every action, the greedy
-    action and its value, i.e. what TorchRL's value losses (``QMixerLoss``, ``DQNLoss``) read."""
-    if action_mask_key is None:
-        action_mask_key = (group, "action_mask")
-    action_value_key = (group, "action_value")
-    return TensorDictSequential(
-        value_network,
-        FastQValueModule(
-            action_value_key=action_value_key,
-            action_mask_key=action_mask_key,
-            out_keys=[(group, "action"), action_value_key, (group, "chosen_action_value")],
-            spec=action_spec_composite,
-            action_space="categorical",
-        ),
-    )
-
-
-def make_q_policies(
-    value_network: TensorDictModuleBase,
-    action_spec_composite: Composite,
-    *,
-    eps_init: float = 1.0,
-    eps_end: float = 0.05,
-    annealing_num_steps: int = 1000,
-    group: str = "agents",
-    action_mask_key: NestedKey | None = None,
-    greedy_net: nn.Module | None = None,
-    observation_key: NestedKey | None = None,
-    device: torch.device | str | None = None,
-) -> tuple[TensorDictSequential, TensorDictSequential]:
-    """Greedy and epsilon-greedy policies over a value network writing ``(group, "action_value")``.
-
-    The greedy policy is ``value_network`` + TorchRL's :class:`~torchrl.modules.QValueModule` (as
-    :class:`~uavtrack_rl.modules.FastQValueModule`: argmax over allowed actions, writes
-    ``(group, "action")`` and ``(group, "chosen_action_value")``);
-    the exploration policy appends :class:`~uavtrack_rl.modules.MaskedEGreedyModule`
-    (EGreedyModule's API and schedule; random draws uniform among the allowed actions, one coin
-    per agent; call ``exploration_policy[-1].step(frames)`` to anneal).
-    Shared by ZD-RL and the library baselines (VDN, QMIX, IDQN, QTRAN).
-
-    ``greedy_net`` (a network with ``hidden`` and ``linear_head``, e.g. the
-    :class:`~uavtrack_rl.modules.StackedMultiAgentMLP` inside ``value_network``): both policies act
-    with :class:`~uavtrack_rl.modules.MaskedGreedyHead` on it instead (the same greedy action and
-    value, only the allowed outputs computed; no ``(group, "action_value")`` written), reading
-    ``observation_key`` (default ``(group, "observation")``); the exploration policy is then a
-    :class:`~uavtrack_rl.modules.GreedyWhereNotExploring` (the same actions; the coins drawn first and
-    the network run on the entries that act greedily only; it writes the action alone). A loss that needs the values of every
-    action keeps ``value_network`` (or :func:`make_q_value_policy`).
-    """
-    if action_mask_key is None:
-        action_mask_key = (group, "action_mask")
-    action_key = (group, "action")
-    explore = MaskedEGreedyModule(
-        spec=action_spec_composite.clone(),
-        eps_init=eps_init,
-        eps_end=eps_end,
-        annealing_num_steps=annealing_num_steps,
-        action_key=action_key,
-        action_mask_key=action_mask_key,
-        device=device,
-    )
-    if greedy_net is None:
-        policy = make_q_value_policy(value_network, action_spec_composite, group=group,
-                                     action_mask_key=action_mask_key)
-        return policy, TensorDictSequential(policy, explore)
-    observation_key = (group, "observation") if observation_key is None else observation_key
-    in_keys = [observation_key, action_mask_key]
-    policy = TensorDictSequential(TensorDictModule(
-        MaskedGreedyHead(greedy_net), in_keys=in_keys, out_keys=[action_key, (group, "chosen_action_value")]))
-    exploration_policy = GreedyWhereNotExploring(
-        TensorDictModule(MaskedGreedyHead(greedy_net, return_value=False), in_keys=in_keys, out_keys=[action_key]),
-        explore)
-    return policy, exploration_policy
-
-
 def make_zdrl_actor(
     obs_dim: int,
     n_agents: int,
@@ -471,8 +335,6 @@ def make_zdrl_actor(
     observation_key: NestedKey | None = None,
     action_mask_key: NestedKey | None = None,
     action_quantiles: bool = False,
-    layer_norm: bool = False,
-    dueling: bool = False,
     device: torch.device | str | None = None,
 ) -> ZDRLActor:
     """Builds the ZD-RL value network, its greedy policy and its epsilon-greedy policy.
@@ -484,7 +346,7 @@ def make_zdrl_actor(
         n_quantiles: number of quantiles ``N``.
         action_spec_composite: a Composite holding ``(group, "action")`` (Categorical over ``U``),
             whose group entry has shape ``(..., A)``; e.g. the env's ``full_action_spec`` or
-            :func:`make_agents_action_spec`.
+            :func:`~uavtrack_rl.modules.make_agents_action_spec`.
 
     Keyword Args:
         eps_init, eps_end, annealing_num_steps: the linear epsilon schedule of
@@ -501,14 +363,13 @@ def make_zdrl_actor(
             (the sums over quantiles and hidden units run in another order; about 1e-6 of the
             means' magnitude), so the same greedy action except where two allowed actions'
             means tie to that precision.
-        layer_norm: a parameter-free LayerNorm before each hidden activation (``algo.layer_norm``).
-        dueling: a state-value stream beside the advantages in the quantile head (``algo.dueling``).
         device: parameter device.
 
     Returns:
         :class:`ZDRLActor` ``(value_network, policy, exploration_policy)``.
 
     Examples:
+        >>> from uavtrack_rl.modules import make_agents_action_spec
         >>> spec = make_agents_action_spec(n_agents=5, n_actions=100)
         >>> actor = make_zdrl_actor(6, 5, 100, 8, spec)
         >>> from tensordict import TensorDict
@@ -539,8 +400,6 @@ def make_zdrl_actor(
         depth=depth,
         num_cells=num_cells,
         activation_class=activation_class,
-        layer_norm=layer_norm,
-        dueling=dueling,
         device=device,
     )
     value_network = TensorDictSequential(
