@@ -2,8 +2,6 @@
 
 The digests in ``tests/data/env_pin.json`` were written from ``main`` (commit 5757225) before the
 env step was optimised (issue 10, item 4); an optimisation of the step must leave them unchanged.
-They were regenerated once, to add the new ``crlb_full_power_m`` output (issue 8), after checking
-that every earlier key's digest was unchanged on the merged branches.
 The rollout goes through TorchRL's ``step_and_maybe_reset`` (as the ``Collector`` does), crosses an
 episode end, and includes a partial ``_reset``; three configurations cover the default and the
 optional code paths (other trajectories, noise models, observation extensions, energy cap,

@@ -41,8 +41,8 @@ class PursuitPolicy:
         self.scale = cfg.obs.position_scale
         self.v_dt = cfg.kinematics.speed_mps * cfg.kinematics.dt_s
         self.relative = cfg.kinematics.yaw_mode == "relative"
-        self.yaw_grid = env._yaw_grid
-        self.pitch_grid = env._pitch_grid
+        self.yaw_grid = env.yaw_grid_rad
+        self.pitch_grid = env.pitch_grid_rad
         self.n_pitch = len(cfg.kinematics.pitch_grid_deg)
         self.full_power = (len(cfg.sensing.power_levels_w) - 1) * env.n_moves
         self.circle_radius = circle_factor * cfg.constraints.l_min_m
@@ -84,7 +84,7 @@ class PlannerPolicy(CRLBPlanner):
 
     It reads what the BS knows: the UAVs' positions and headings (from ``("agents",
     "observation")``), the estimate and ``step_count``; only ``oracle=True`` reads the env's true
-    target path.
+    target (``env.true_target``).
 
     Args:
         env: the :class:`~uavtrack_rl.envs.UAVTrackingEnv` it acts in (grids, speed table, noise
@@ -96,14 +96,12 @@ class PlannerPolicy(CRLBPlanner):
     def __init__(self, env, oracle: bool = AlgoConfig.oracle, passes: int = AlgoConfig.passes):
         super().__init__(env, passes, "algo.passes")
         self.env, self.oracle = env, bool(oracle)
-        self.episode_slots = env.cfg.episode_slots
 
     def target_prediction(self, td: TensorDictBase) -> Tensor:
         """``(E, 3)`` m: where the target is assumed next slot (the estimate, or the truth if oracle)."""
         if not self.oracle:
             return td.get("estimate")
-        nxt = (td.get("step_count").squeeze(-1) + 1).clamp_max(self.episode_slots)
-        return self.env._target_path[torch.arange(nxt.shape[0], device=nxt.device), nxt]
+        return self.env.true_target(td.get("step_count").squeeze(-1) + 1)
 
     def plan(self, td: TensorDictBase, return_costs: bool = False) -> Tensor | tuple[Tensor, Tensor]:
         """``(E, A)`` chosen move indices (in ``[0, U)``) for the tensordict's state; ``return_costs``:
@@ -123,7 +121,7 @@ class SuggestedMovePolicy:
 
     On the env it was built for this is :class:`PlannerPolicy` with ``passes =
     env.obs.planner_hint_passes`` and ``oracle=False``, action for action (tested), without planning
-    a second time; the registry uses it for ``algo.teacher`` / ``algo.guide`` ``=planner`` when the
+    a second time; the registry uses it for ``algo.teacher=planner`` when the
     observation already carries that suggestion. The suggestion is planned under the env's own
     action mask, not under a mask written into the tensordict.
     """
@@ -131,7 +129,7 @@ class SuggestedMovePolicy:
     def __init__(self, env):
         if env.cfg.obs.planner_hint != "move":
             raise ValueError(f"SuggestedMovePolicy needs env.obs.planner_hint=move, got {env.cfg.obs.planner_hint!r}")
-        self.planner = env._planner  # the env's own CRLBPlanner: its move -> action mapping
+        self.planner = env.hint_planner  # the env's own CRLBPlanner: its move -> action mapping
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         moves = td.get(("agents", "observation"))[..., -self.planner.n_moves:].argmax(-1)

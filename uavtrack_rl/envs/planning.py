@@ -53,8 +53,10 @@ class CRLBPlanner:
     CRLB evaluations of ``E * U`` geometries (no Python loop over scenarios).
 
     Args:
-        env: the :class:`~uavtrack_rl.envs.UAVTrackingEnv` whose grids, speed table, noise and
-            constraint constants it uses (read once, here).
+        env: the :class:`~uavtrack_rl.envs.UAVTrackingEnv` whose move tables (``move_yaw_rad``,
+            ``move_pitch_rad``, ``move_speed_mps``), full power (``power_levels_w``), ``n_moves``,
+            ``n_agents``, ``device`` and config (kinematics, noise, constraint constants) it uses
+            (read once, here).
         passes: coordinate-descent sweeps over the UAVs (>= 1).
         passes_key: the config key ``passes`` comes from, for the error message.
     """
@@ -71,11 +73,11 @@ class CRLBPlanner:
         self.noise, self.sensing, self.constraints = cfg.noise, cfg.sensing, cfg.constraints
         self.penalty = cfg.reward.violation_penalty
         self.n_moves = u = env.n_moves
-        # the env's per-action tables at the first U actions, which are the moves (SPEC 10)
-        self.move_yaw = env._yaw_by_action[:u]  # (U,) rad
-        self.move_pitch = env._pitch_by_action[:u]  # (U,) rad
-        self.move_speed = env._speed_by_action[:u]  # (U,) m/s, the env's (capped) speed
-        self.full_power_w = env._power_levels[-1]
+        # the env's move tables (its public interface; SPEC 10)
+        self.move_yaw = env.move_yaw_rad  # (U,) rad
+        self.move_pitch = env.move_pitch_rad  # (U,) rad
+        self.move_speed = env.move_speed_mps  # (U,) m/s, the env's (capped) speed
+        self.full_power_w = env.power_levels_w[-1]
         self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
         # index tables: each UAV's move actions (the active UAV's at full power), the other UAVs at
         # each UAV's turn, and the pairs among them

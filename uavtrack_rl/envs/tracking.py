@@ -37,7 +37,6 @@ from uavtrack_rl.sim import (
 
 _DROPPED_VARIANCE_SCALE = 1e12  # a range that missed the deadline gets (almost) zero weight
 _DB_TO_NEPER = math.log(10.0) / 10.0  # 10^(x/10) = exp(x * this)
-_REWARD_SEED_OFFSET = 0x5EED  # the expected-error reward's generator: seed + this
 
 
 @contextlib.contextmanager
@@ -71,7 +70,6 @@ class Measurement(NamedTuple):
     estimate: Tensor  # (n, 3) BS estimate (m)
     error: Tensor  # (n,) ||s_hat - s|| (m)
     crlb: Tensor  # (n,) CRLB RMSE of this geometry (m)
-    crlb_full_power: Tensor  # (n,) the same geometry's CRLB had the active UAV transmitted at full power (m)
     snr_db: Tensor  # (n, M) sensing SNR
     bs_snr_db: Tensor  # (n, M) passive-to-BS SNR
     outage: Tensor  # (n, M) bool, report missed the deadline
@@ -169,7 +167,6 @@ class UAVTrackingEnv(EnvBase):
         self._t = torch.zeros(e, dtype=torch.long, device=self.device)
         self._estimate = torch.zeros(e, 3, **f)
         self._range_sums = torch.zeros(e, self.n_passive, **f)
-        self._expected_cost_full = torch.zeros(e, **f)  # env.reward.expected_samples > 0 only
         self._last: Measurement | None = None  # latest measurement of every scenario
         self._set_seed(seed)
 
@@ -191,15 +188,13 @@ class UAVTrackingEnv(EnvBase):
                 flight_energy_j=Unbounded(shape=(e, a, 1), device=dev, dtype=dt),
                 shape=(e, a), device=dev),
             state=real(a * self.obs_dim),
-            target_position=real(3), estimate=real(3), error_m=real(1), crlb_m=real(1), crlb_full_power_m=real(1),
+            target_position=real(3), estimate=real(3), error_m=real(1), crlb_m=real(1),
             snr_db=real(m), bs_snr_db=real(m), outage=flag(m), localization_failed=flag(1),
             violations=real(1), altitude_violations=real(1), transmit_energy_j=real(1),
             step_count=Unbounded(shape=(e, 1), device=dev, dtype=torch.long),
             shape=(e,), device=dev)
         if self.cfg.localization.name == "tracking":
             self.full_observation_spec["pcrlb_m"] = real(1)
-        if self.cfg.reward.expected_samples:
-            self.full_observation_spec["expected_cost_full_power_m"] = real(1)
         self.full_action_spec = Composite(
             agents=Composite(
                 action=Categorical(u, shape=(e, a), device=dev, dtype=torch.long,
@@ -214,13 +209,59 @@ class UAVTrackingEnv(EnvBase):
         self.full_done_spec = Composite(
             done=flag(1), terminated=flag(1), truncated=flag(1), shape=(e,), device=dev)
 
+    # ------------------------------------------- what planners and scripted policies read
+    # The env's own tables (shared, not copies: read them, never write them). A UAV's move is
+    # ``yaw index * n_pitch + pitch index`` in ``[0, n_moves)``; the active UAV's action is
+    # ``power index * n_moves + move`` (SPEC 10).
+    @property
+    def yaw_grid_rad(self) -> Tensor:
+        """``(n_yaw,)`` the yaw grid (rad): a heading change or an absolute heading (``kinematics.yaw_mode``)."""
+        return self._yaw_grid
+
+    @property
+    def pitch_grid_rad(self) -> Tensor:
+        """``(n_pitch,)`` the pitch grid (rad)."""
+        return self._pitch_grid
+
+    @property
+    def power_levels_w(self) -> Tensor:
+        """``(P,)`` the active UAV's transmit powers (W) in config order (``sensing.power_levels_w``);
+        the planner, the references and every reset slot transmit at the last one."""
+        return self._power_levels
+
+    @property
+    def move_yaw_rad(self) -> Tensor:
+        """``(n_moves,)`` each move's yaw (rad)."""
+        return self._yaw_by_action[: self.n_moves]
+
+    @property
+    def move_pitch_rad(self) -> Tensor:
+        """``(n_moves,)`` each move's pitch (rad)."""
+        return self._pitch_by_action[: self.n_moves]
+
+    @property
+    def move_speed_mps(self) -> Tensor:
+        """``(n_moves,)`` the speed each move flies (m/s): the commanded speed, or below it under
+        ``energy.flight_cap_j`` (SPEC 8)."""
+        return self._speed_by_action[: self.n_moves]
+
+    @property
+    def hint_planner(self) -> CRLBPlanner | None:
+        """The planner behind ``env.obs.planner_hint=move`` (None without the hint): the move its
+        one-hot columns mark, and its move -> action mapping."""
+        return self._planner
+
+    def true_target(self, slot: Tensor) -> Tensor:
+        """``(E, 3)`` the true target position (m) at ``slot`` ``(E,)`` (clamped to ``[0, V]``) of each
+        scenario's current episode. Ground truth the BS never sees: for analysis only (the
+        ``oracle`` planner)."""
+        slot = slot.clamp(0, self.cfg.episode_slots)
+        return self._target_path.reshape(-1, 3).index_select(0, self._path_row + slot)
+
     # ---------------------------------------------------------------- seeding
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator(device=self.device)
         self._rng.manual_seed(0 if seed is None else int(seed))
-        # env.reward.expected_samples' noise draws: their own stream, so the physics is unchanged
-        self._reward_rng = torch.Generator(device=self.device)
-        self._reward_rng.manual_seed(_REWARD_SEED_OFFSET + (0 if seed is None else int(seed)))
 
     # ---------------------------------------------------------------- physics
     def _trajectories(self, n: int) -> Tensor:
@@ -246,13 +287,11 @@ class UAVTrackingEnv(EnvBase):
         return make_trajectory(t.name, n, self.cfg.episode_slots, generator=self._rng, **params, **common)
 
     def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
-                 target_distance: Tensor, generator: torch.Generator | None = None) -> Measurement:
+                 target_distance: Tensor) -> Measurement:
         """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB.
 
-        ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first); ``generator`` draws the
-        slot's noise (the env's own when None).
+        ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first).
         """
-        generator = self._rng if generator is None else generator
         cfg, ch = self.cfg, self.channel_cfg
         active, passive = uav_pos[:, 0], uav_pos[:, 1:]
         d0, dm = target_distance[:, 0], target_distance[:, 1:]  # (n,), (n, M)
@@ -264,11 +303,11 @@ class UAVTrackingEnv(EnvBase):
             calib_distance_m=noise.calib_distance_m)
         true_sums = d0.unsqueeze(-1) + dm  # eq. 2
         range_sums = true_sums + variance.sqrt() * torch.randn(
-            true_sums.shape, generator=generator, device=self.device, dtype=self.dtype)
+            true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
         _, tx_energy = transmit_energy(power_w, torch.exp(snr_db * _DB_TO_NEPER), payload_bits=sensing.payload_bits,
                                        bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
         link = bs_link(  # SPEC 7, eqs. 7-12
-            passive, self._bs_position, generator=generator, X=ch.los_x, Y=ch.los_y,
+            passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,
             eta_los_db=ch.eta_los_db, eta_nlos_db=ch.eta_nlos_db, mu_los=ch.mu_los, mu_nlos=ch.mu_nlos,
             carrier_hz=cfg.link.carrier_hz, shadow_var_los_db2=ch.shadow_var_los_db2,
             shadow_var_nlos_db2=ch.shadow_var_nlos_db2, tx_power_w=cfg.link.tx_power_w,
@@ -284,9 +323,7 @@ class UAVTrackingEnv(EnvBase):
             estimate = torch.where(too_few.unsqueeze(-1), previous, estimate)
         error = distance(estimate, target)
         crlb = crlb_rmse(target, active, passive, variance)
-        # range_sum and bistatic noise: sigma^2 proportional to 1/p0, so the CRLB scales as p0^-1/2 (SPEC 5).
-        crlb_full = crlb if noise.model == "fixed_snr" else crlb * (power_w / self._power_levels.max()).sqrt()
-        return Measurement(range_sums, estimate, error, crlb, crlb_full, snr_db, link.snr_db, outage,
+        return Measurement(range_sums, estimate, error, crlb, snr_db, link.snr_db, outage,
                            failed | too_few, tx_energy, track, pcrlb_cov)
 
     def _localize(self, active: Tensor, passive: Tensor, range_sums: Tensor, bs_variance: Tensor,
@@ -334,9 +371,8 @@ class UAVTrackingEnv(EnvBase):
         ``t / V``, then with ``env.obs.planner_hint=move`` a one-hot over the ``U`` moves: the
         planner's pick (``CRLBPlanner.plan_moves`` for the BS's last estimate, from the positions and
         headings as these columns report them, so it equals ``PlannerPolicy``'s move on the same
-        state); each is written into one new buffer (no concatenation of temporaries). With
-        ``env.obs.frame=body`` the offsets are rotated by minus the UAV's heading about z (x ahead,
-        y to the left), so "the estimate is to my left" is one coordinate's sign.
+        state); each is written into one new buffer (no concatenation of temporaries). The offsets
+        are in the world frame.
         """
         o, pos = self.cfg.obs, self._uav_pos
         out = torch.empty(self.num_envs, self.n_agents, self.obs_dim, device=self.device, dtype=self.dtype)
@@ -356,12 +392,6 @@ class UAVTrackingEnv(EnvBase):
             torch.mul(rel[:, others].view(pos.shape[0], self.n_agents, width), o.position_scale,
                       out=out[..., column:column + width])
             column += width
-        if o.frame == "body" and column > 6:  # offsets in the UAV's heading frame: x ahead, y left, z up
-            offsets = out[..., 6:column].unflatten(-1, (-1, 3))  # (E, A, K, 3), a view
-            cos, sin = out[..., 3:4], out[..., 4:5]  # (E, A, 1)
-            x, y = offsets[..., 0].clone(), offsets[..., 1].clone()
-            offsets[..., 0] = cos * x + sin * y
-            offsets[..., 1] = cos * y - sin * x
         if o.include_time:
             out[..., column] = (self._t.to(self.dtype) / self.cfg.episode_slots).unsqueeze(-1)
             column += 1
@@ -394,7 +424,6 @@ class UAVTrackingEnv(EnvBase):
             "state": obs.reshape(e, a * self.obs_dim),
             "target_position": target, "estimate": meas.estimate,
             "error_m": meas.error.unsqueeze(-1), "crlb_m": meas.crlb.unsqueeze(-1),
-            "crlb_full_power_m": meas.crlb_full_power.unsqueeze(-1),
             "snr_db": meas.snr_db, "bs_snr_db": meas.bs_snr_db, "outage": meas.outage,
             "localization_failed": meas.failed.unsqueeze(-1),
             "violations": violations.to(self.dtype).unsqueeze(-1),
@@ -403,8 +432,6 @@ class UAVTrackingEnv(EnvBase):
             "step_count": self._t.unsqueeze(-1).clone(),
             **({"pcrlb_m": position_rmse(CVCovariance.unpack(meas.pcrlb_cov)).to(self.dtype).unsqueeze(-1)}
                if meas.pcrlb_cov.shape[-1] else {}),
-            **({"expected_cost_full_power_m": self._expected_cost_full.unsqueeze(-1).clone()}
-               if self.cfg.reward.expected_samples else {}),
             "terminated": terminated, "truncated": truncated, "done": terminated | truncated,
         }
         if reward is not None:
@@ -440,9 +467,6 @@ class UAVTrackingEnv(EnvBase):
             self._t = _put(self._t, idx, 0)
             self._estimate = _put(self._estimate, idx, meas.estimate)
             self._range_sums = _put(self._range_sums, idx, meas.range_sums)
-            if cfg.reward.expected_samples:
-                self._expected_cost_full = _put(self._expected_cost_full, idx, self._expected_error(
-                    pos, path[:, 0], full_power, None, start_d))
             self._last = meas if self._last is None else Measurement(
                 *[_put(old, idx, new) for old, new in zip(self._last, meas)])
         target = self._current_target()
@@ -451,18 +475,6 @@ class UAVTrackingEnv(EnvBase):
         violations = self._violations(distance(self._uav_pos, target.unsqueeze(1)))
         return self._output(self._last, target, violations, zeros,
                             zeros.unsqueeze(-1).expand(e, self.n_agents), None, terminated)
-
-    def _expected_error(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
-                        target_distance: Tensor) -> Tensor:
-        """``(n,)`` the mean over ``env.reward.expected_samples`` fresh noise draws of the slot's
-        ``min(error, error_clip_m)``: the same UAV positions, target, power and previous estimate,
-        every random part of the slot (ranging noise, the BS links) drawn again from the reward's
-        own generator, all draws in one batched ``_measure`` of ``n x K`` rows."""
-        k = self.cfg.reward.expected_samples
-        rep = lambda x: None if x is None else x.repeat_interleave(k, dim=0)  # noqa: E731 (a scenario's rows adjacent)
-        draws = self._measure(rep(uav_pos), rep(target), rep(power_w), rep(previous), rep(target_distance),
-                              generator=self._reward_rng)
-        return draws.error.clamp_max(self.cfg.reward.error_clip_m).view(-1, k).mean(-1)
 
     def _current_target(self) -> Tensor:
         """``(E, 3)`` the target at each scenario's current slot."""
@@ -495,12 +507,7 @@ class UAVTrackingEnv(EnvBase):
         # (6e-6f) distance constraints plus (6a) E <= E_max (which never binds: SPEC 5).
         violations = self._violations(target_distance) + (meas.transmit_energy > cfg.sensing.e_max_j)
         rw = cfg.reward
-        if rw.mode == "paper" and rw.expected_samples:  # [D] learning only: E[min(error, clip) | geometry]
-            tracking_cost = self._expected_error(self._uav_pos, target, power_w, previous, target_distance)
-            top = self._power_levels[-1].expand(power_w.shape)  # the geometry's cost at full power (a potential)
-            self._expected_cost_full = (tracking_cost if bool((power_w == top).all()) else self._expected_error(
-                self._uav_pos, target, top, previous, target_distance))
-        elif rw.mode == "paper":
+        if rw.mode == "paper":
             tracking_cost = meas.error.clamp_max(rw.error_clip_m)  # SPEC 9
         elif rw.mode == "distance":  # [D] diagnostic: mean UAV-target distance (m)
             tracking_cost = target_distance.mean(-1)
