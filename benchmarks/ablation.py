@@ -1,16 +1,15 @@
-"""Issue 8's ablation table: the paper's literal setting, then each learning fix added, for ZD-RL and VDN.
+"""Ablation tables: the paper's literal setting, then learning fixes added, for ZD-RL and VDN.
 
 Run: ``python benchmarks/ablation.py [--seeds 0 1 2] [--methods zdrl vdn] [--rows ...] [--jobs 2]``;
-``--table expected --large-eval 8192`` gives the third session's table (the expected-error reward rows,
-each run also evaluated on 8,192 fresh scenarios by ``benchmarks/large_eval.py``); ``--table teacher
---large-eval 8192 --agreement`` the fourth session's (``algo.teacher=planner``), ``--table hint`` the
-sixth session's (``env.obs.planner_hint``; its last row is the project's default, ``recipe=planner_hint``).
-Every row starts from the paper's literal setting (``recipe=paper``) unless it names a recipe.
-Every cell is one training run with the default budget (``preset=quick``) on s_curve, written to
-``outputs/ablation/<row>/<method>_s<seed>/`` (``results.json``, TensorBoard, checkpoint); a run
-whose ``results.json`` exists is read, not repeated, so the command resumes. Prints a Markdown
-table: mean over seeds (and min-max range) of the final greedy evaluation's mean error, median
-error, mean CRLB and reward sum, then random, pursuit and planner on the same evaluation scenarios.
+``--table hint --large-eval 8192 --agreement`` gives the planner-hint table (``env.obs.planner_hint``;
+its last row is ``recipe=planner_hint``), each run also evaluated on 8,192 fresh scenarios by
+``benchmarks/large_eval.py``. Every row starts from the paper's literal setting (``recipe=paper``)
+unless it names a recipe. Every cell is one training run with the default budget (``preset=quick``)
+on s_curve, written to ``outputs/ablation/<row>/<method>_s<seed>/`` (``results.json``, TensorBoard,
+checkpoint); a run whose ``results.json`` exists is read, not repeated, so the command resumes.
+Prints a Markdown table: mean over seeds (and min-max range) of the final greedy evaluation's mean
+error, median error, mean CRLB and reward sum, then random, pursuit and planner on the same
+evaluation scenarios.
 """
 
 from __future__ import annotations
@@ -25,39 +24,11 @@ ROWS: list[tuple[str, list[str]]] = [
     ("paper", []),
     ("+obs", ["env.obs.include_estimate=true", "env.obs.include_teammates=true"]),
     ("+reward_scale", ["algo.reward_scale=0.01"]),
-    ("+shaping", ["algo.shaping=log_crlb", "algo.shaping_scale=300"]),
     ("+updates", ["train.updates_per_batch=32"]),
 ]
-# The third session's table (``--table expected``): each row stands alone (not cumulative); every
-# row but the first two uses the expected-error reward. Evaluate with ``--large-eval 8192``.
-OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
-EXPECTED = ["env.reward.expected_samples=64", "train.updates_per_batch=64"]
-SHAPED = ["algo.shaping=expected_cost", "algo.shaping_scale=3"]
-ROWS_EXPECTED: list[tuple[str, list[str]]] = [
-    ("paper", []),
-    ("obs+updates", [*OBS, "train.updates_per_batch=64"]),
-    ("expected64+obs+updates", [*EXPECTED, *OBS]),
-    ("+expected_cost_shaping", [*EXPECTED, *OBS, *SHAPED]),
-    ("+planner_guide", [*EXPECTED, *OBS, *SHAPED, "algo.guide=planner"]),
-    ("+256_draws", ["env.reward.expected_samples=256", "train.updates_per_batch=64", *OBS, *SHAPED,
-                    "algo.guide=planner"]),
-]
-# The fourth session's table (``--table teacher``): the planner labels every collected state and
-# DQfD's large-margin loss pulls each UAV's greedy action toward its label (algo.teacher); each row
-# stands alone, with the body-frame observation (the planner's decision needs the estimate and the
-# teammates). Evaluate with ``--large-eval 8192 --agreement``.
-TEACHER = ["algo.teacher=planner", *OBS]
-ROWS_TEACHER: list[tuple[str, list[str]]] = [
-    ("paper", []),
-    ("obs", OBS),
-    ("teacher", TEACHER),
-    ("teacher_w10_u32", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32"]),
-    ("+expected64_shaping", [*TEACHER, "algo.teacher_weight=10", "train.updates_per_batch=32",
-                             "env.reward.expected_samples=64", *SHAPED]),
-]
-# The sixth session's table (``--table hint``): the BS's suggested move in the observation
-# (env.obs.planner_hint=move), alone and with the teacher; the last row is the project's default
-# (``recipe=planner_hint``). Evaluate with ``--large-eval 8192 --agreement``.
+# ``--table hint``: the BS's suggested move in the observation (env.obs.planner_hint=move), alone
+# and with the teacher; each row stands alone; the last row is ``recipe=planner_hint``. Evaluate
+# with ``--large-eval 8192 --agreement``.
 HINT = ["env.obs.planner_hint=move"]
 ROWS_HINT: list[tuple[str, list[str]]] = [
     ("paper", []),
@@ -65,7 +36,7 @@ ROWS_HINT: list[tuple[str, list[str]]] = [
     ("hint+teacher", [*HINT, "algo.teacher=planner"]),
     ("hint+teacher_w10_u32", ["recipe=planner_hint"]),
 ]
-TABLES = {"cumulative": ROWS, "expected": ROWS_EXPECTED, "teacher": ROWS_TEACHER, "hint": ROWS_HINT}
+TABLES = {"cumulative": ROWS, "hint": ROWS_HINT}
 METRICS = (("error_m", "mean error (m)"), ("error_median_m", "median (m)"), ("crlb_m", "CRLB (m)"),
            ("reward_sum", "reward sum"))
 ROOT = Path("outputs/ablation")
@@ -114,8 +85,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["zdrl", "vdn"])
     parser.add_argument("--table", choices=list(TABLES), default="cumulative",
-                        help="cumulative: issue 8's first table; expected: the expected-error reward rows; "
-                             "teacher: the planner-labelled large-margin rows; hint: the BS's suggested move")
+                        help="cumulative: each row adds to the previous one; hint: the BS's suggested move")
     parser.add_argument("--rows", nargs="+", default=None, help="default: every row of --table")
     parser.add_argument("--large-eval", type=int, default=0, metavar="N",
                         help="then evaluate every run on N fresh scenarios (benchmarks/large_eval.py)")

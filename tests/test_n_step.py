@@ -1,6 +1,6 @@
 """n-step targets (``algo.n_steps``, issue 8): the stored transitions against a brute-force sum over
 the rollout, across batch boundaries and episode ends; every off-policy loss discounts by
-``gamma ** k``; shaping still telescopes; bad values are refused with the key named."""
+``gamma ** k``; bad values are refused with the key named."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import torch
 from uavtrack_rl.algorithms import build_algorithm
 from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
 from uavtrack_rl.envs import compose_config, make_env
-from uavtrack_rl.training.loops import BUFFER_KEYS, STEPS_KEY, OffPolicyLoop, learning_rewards
+from uavtrack_rl.training.loops import BUFFER_KEYS, STEPS_KEY, OffPolicyLoop
 
 GAMMA, N = 0.9, 3
 
@@ -100,20 +100,6 @@ def test_every_off_policy_loss_discounts_an_n_step_target_by_gamma_to_the_k(meth
     _set_gamma(algo.loss, GAMMA ** 2)
     torch.testing.assert_close(two_step, _loss_value(algo, data.clone()))  # k = 2: gamma ** 2
     assert not torch.allclose(two_step, base)
-
-
-def test_shaping_on_an_n_step_transition_is_the_sum_of_the_shaped_one_step_rewards():
-    cfg, env, algo, loop = _setup("vdn", "algo.shaping=log_crlb", "algo.shaping_scale=5.0")
-    batches = _batches(env, algo.exploration_policy, [4, 4])
-    whole = torch.cat([b.clone() for b in batches], -1)
-    one_step = learning_rewards(whole.clone(), cfg.algo)["next", "reward"][..., 0]  # shaped r'_t
-    got = torch.cat([loop.n_step(b.clone()) for b in batches], -1)
-    shaped = learning_rewards(got, cfg.algo)["next", "reward"][..., 0]
-    for e in range(env.num_envs):
-        for t in range(got.shape[-1]):
-            k = int(got[e, t][STEPS_KEY])
-            expected = sum(GAMMA ** i * one_step[e, t + i] for i in range(k))
-            torch.testing.assert_close(shaped[e, t], expected, rtol=1e-5, atol=1e-4)
 
 
 def test_the_default_is_one_step_and_stores_no_steps_key():

@@ -1,4 +1,4 @@
-"""algo.teacher (issue 8): a reference policy labels every collected state, and DQfD's large-margin
+"""algo.teacher: a reference policy labels every collected state, and DQfD's large-margin
 loss on the per-UAV values pulls the greedy action toward the label; the method's own loss, its
 targets, the reward and the evaluation are unchanged."""
 
@@ -9,15 +9,15 @@ import torch
 from torchrl.collectors import Collector
 
 from uavtrack_rl.algorithms import build_algorithm
-from uavtrack_rl.algorithms.guided import TEACHER_ACTION
 from uavtrack_rl.algorithms.scripted import PlannerPolicy
 from uavtrack_rl.config import ConfigError, to_structured, validate_train_config
 from uavtrack_rl.envs import compose_config, make_env
+from uavtrack_rl.keys import TEACHER_ACTION
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP
 from uavtrack_rl.objectives import TeacherMarginLoss, large_margin_loss, online_action_values
 from uavtrack_rl.training.loops import OffPolicyLoop
 
-OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true", "env.obs.frame=body"]
+OBS = ["env.obs.include_estimate=true", "env.obs.include_teammates=true"]
 
 
 def test_large_margin_loss_is_dqfds_supervised_term():
@@ -64,11 +64,9 @@ def _collect(env, policy, frames):
     return data
 
 
-@pytest.mark.parametrize("guide", ["none", "planner"])
-def test_every_collected_state_carries_the_planners_action(guide):
+def test_every_collected_state_carries_the_planners_action():
     torch.manual_seed(0)
-    cfg, env, algo = _algorithm(["algo=zdrl", "algo.teacher=planner", f"algo.guide={guide}",
-                                 "algo.guide_fraction=0.25", *OBS])
+    cfg, env, algo = _algorithm(["algo=zdrl", "algo.teacher=planner", *OBS])
     data = _collect(env, algo.exploration_policy, 16 * 12)  # (E=16, T=12)
     labels = data.get(TEACHER_ACTION)
     assert labels.shape == data.get(("agents", "action")).shape
@@ -76,10 +74,7 @@ def test_every_collected_state_carries_the_planners_action(guide):
     for t in range(data.shape[1]):  # the planner again on each stored state: the same actions
         again = planner(data[:, t].clone(False)).get(("agents", "action"))
         assert torch.equal(labels[:, t], again)
-    taken = data.get(("agents", "action"))
-    if guide == "planner":  # the guided scenarios flew the labels, the others their epsilon-greedy policy
-        assert torch.equal(taken[:4], labels[:4])
-    assert not torch.equal(taken[4:], labels[4:])
+    assert not torch.equal(data.get(("agents", "action")), labels)  # the epsilon-greedy policy flies, not the teacher
 
 
 @pytest.mark.parametrize("method", ["zdrl", "vdn", "qmix", "idqn", "qtran"])
@@ -165,7 +160,7 @@ def test_config_refuses_what_it_cannot_do():
 
 def test_methods_without_a_replay_loss_ignore_the_teacher():
     """The default recipe sets ``algo.teacher=planner``; MAPPO and the references run unchanged."""
-    from uavtrack_rl.algorithms.guided import TeacherLabels
+    from uavtrack_rl.algorithms.teacher import TeacherLabels
 
     for name in ("mappo", "pursuit"):
         cfg, _, algo = _algorithm([f"algo={name}", "algo.teacher=planner"], envs=4)

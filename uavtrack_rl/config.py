@@ -11,7 +11,7 @@ Every default is the paper's value (SPEC.md) or a documented decision ([D] in RE
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -23,9 +23,8 @@ INIT_MODES = ("ball", "distance")
 YAW_MODES = ("relative", "absolute")
 LOCALIZATIONS = ("tswls", "ml", "tracking")
 SWEEP_MODES = ("retrain", "evaluate")
-OBS_FRAMES = ("world", "body")
 PLANNER_HINTS = ("none", "move")
-GUIDES = ("none", "planner", "pursuit")
+TEACHERS = ("none", "planner", "pursuit")
 
 #: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
 #: observation or action space (or a meaning of its entries) it was not trained on. Key -> why.
@@ -38,7 +37,6 @@ SPACE_KEYS = {
     "env.obs.include_estimate": "it adds three entries to every observation",
     "env.obs.include_teammates": "it adds the teammates' positions to every observation",
     "env.obs.include_time": "it adds an entry to every observation",
-    "env.obs.frame": "it changes the axes of the estimate and teammate offsets the networks were trained on",
     "env.obs.planner_hint": "it adds the BS's suggested move to every observation",
     "env.obs.planner_hint_passes": "it changes which move the BS suggests",
     "env.obs.position_scale": "it rescales the observations the networks were trained on",
@@ -176,12 +174,6 @@ class RewardConfig:
     error_clip_m: float = 1000.0  # [D]
     energy_weight: float = 0.0  # reward units per joule of transmit energy
     terminate_on_violation: bool = False  # [D]
-    # [D] extension (issue 8), learning only: 0 = the slot's realised error (the paper); K >= 1 =
-    # its conditional expectation given the flown geometry, estimated from K fresh draws of the
-    # slot's measurement noise (channel + ranges, the same positions, power and previous estimate,
-    # a separate generator): E[r' | s, a] = E[r | s, a], so the optimal policy is unchanged. The
-    # evaluation always uses the realised error (the trainer's eval env sets 0).
-    expected_samples: int = 0
 
 
 @dataclass
@@ -191,7 +183,6 @@ class ObsConfig:
     include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
     include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
-    frame: str = "world"  # [D] axes of the estimate / teammate offsets: world | body (rotated by -heading about z)
     # [D] extension: the BS's suggested move (none | move: a one-hot over the UAV's U moves, the
     # CRLB-greedy planner's pick for the BS's last estimate, ALGORITHMS.md 5; envs/planning.py)
     planner_hint: str = "none"
@@ -262,7 +253,6 @@ OFF_POLICY_NAMES = ("zdrl", "vdn", "qmix", "idqn", "qtran")  # replay-buffer lea
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
-SHAPINGS = ("none", "log_crlb", "expected_cost")
 
 
 @dataclass
@@ -275,10 +265,6 @@ class AlgoConfig:
     lr: float = 5.0e-4  # Table III
     hidden_layers: int = 2  # Table III: 2 x 64
     hidden_units: int = 64
-    layer_norm: bool = False  # [D] extension: parameter-free LayerNorm before each hidden ReLU (ZD-RL, VDN, QMIX, IDQN)
-    dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
-    guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
-    guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
     # [D] extension (off-policy): none | planner | pursuit labels every collected state with its action, and a
     # large-margin loss (DQfD, Hester et al. 2018) on the per-UAV values pulls the greedy action toward it;
     # methods without a replay loss (mappo, ippo and the references) ignore it (the default recipe sets it)
@@ -302,10 +288,6 @@ class AlgoConfig:
     eps_end: float = 0.05
     eps_fraction: float = 0.5  # of total frames
     reward_scale: float = 1.0  # rewards are multiplied by this for learning only (no optimum changes)
-    # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power) |
-    # expected_cost (Phi = -kappa x the geometry's expected cost at full power; env.reward.expected_samples >= 1)
-    shaping: str = "none"
-    shaping_scale: float = 100.0  # kappa of Phi(s), reward units
     # MAPPO / IPPO (ALGORITHMS.md 2): the on-policy loop's own settings.
     centralized_critic: bool = True  # MAPPO; false = IPPO
     ppo_epochs: int = 4  # passes over each collected batch
@@ -334,9 +316,6 @@ class TrainConfig:
     checkpoint_every_batches: int = 10
     save_buffer: bool = False
     threads: int = 0  # torch CPU threads, 0 = torch default
-    # [D] keep freed memory in the process heap (glibc mallopt; uavtrack_rl.training.runtime):
-    # faster updates and env steps, identical numbers; false = the C library's defaults
-    malloc_tuning: bool = True
     progress: bool = True
     max_minutes: Optional[float] = None  # stop (cleanly, with results) after this wall time
 
@@ -404,14 +383,6 @@ def register_configs() -> None:
 register_configs()
 
 
-def evaluation_config(cfg: "RootConfig") -> "RootConfig":
-    """``cfg`` as an evaluation env sees it: the paper's realised reward (``env.reward.expected_samples``
-    is a learning-only option), everything else unchanged."""
-    if cfg.env.reward.expected_samples == 0:
-        return cfg
-    return replace(cfg, env=replace(cfg.env, reward=replace(cfg.env.reward, expected_samples=0)))
-
-
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
     if not cond:
         raise ConfigError(key, value, allowed)
@@ -475,15 +446,8 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
     _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
-    _check(r.expected_samples >= 0, f"{p}.reward.expected_samples", r.expected_samples,
-           "must be >= 0 (0 = the realised error)")
-    _check(r.expected_samples == 0 or (r.mode == "paper" and env.localization.name in ("tswls", "ml")),
-           f"{p}.reward.expected_samples", r.expected_samples,
-           f"must be 0 unless {p}.reward.mode=paper and {p}.localization.name is tswls or ml (got "
-           f"{r.mode!r}, {env.localization.name!r}: the tracking filter's state is not redrawn)")
     o = env.obs
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
-    _check(o.frame in OBS_FRAMES, f"{p}.obs.frame", o.frame, f"must be one of {list(OBS_FRAMES)}")
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
     _check(o.planner_hint in PLANNER_HINTS, f"{p}.obs.planner_hint", o.planner_hint,
            f"must be one of {list(PLANNER_HINTS)}")
@@ -520,9 +484,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     _check(a.hidden_layers >= 1 and a.hidden_units >= 1, "algo.hidden_layers/hidden_units",
            (a.hidden_layers, a.hidden_units), "must both be >= 1")
     _check(a.n_quantiles >= 1, "algo.n_quantiles", a.n_quantiles, "must be >= 1")
-    _check(a.guide in GUIDES, "algo.guide", a.guide, f"must be one of {list(GUIDES)}")
-    _check(0.0 <= a.guide_fraction <= 1.0, "algo.guide_fraction", a.guide_fraction, "must lie in [0, 1]")
-    _check(a.teacher in GUIDES, "algo.teacher", a.teacher, f"must be one of {list(GUIDES)}")
+    _check(a.teacher in TEACHERS, "algo.teacher", a.teacher, f"must be one of {list(TEACHERS)}")
     _check(a.teacher_weight >= 0, "algo.teacher_weight", a.teacher_weight, "must be >= 0")
     _check(a.teacher_margin >= 0, "algo.teacher_margin", a.teacher_margin, "must be >= 0")
     _check(a.tau_grid in TAU_GRIDS, "algo.tau_grid", a.tau_grid, f"must be one of {list(TAU_GRIDS)}")
@@ -540,10 +502,6 @@ def validate_train_config(cfg: "RootConfig") -> None:
            "must satisfy 0 <= eps_end <= eps_start <= 1")
     _check(0 < a.eps_fraction <= 1, "algo.eps_fraction", a.eps_fraction, "must lie in (0, 1]")
     _check(a.reward_scale > 0, "algo.reward_scale", a.reward_scale, "must be > 0 (a scale keeps the optimal policy)")
-    _check(a.shaping in SHAPINGS, "algo.shaping", a.shaping, f"must be one of {list(SHAPINGS)}")
-    _check(a.shaping != "expected_cost" or cfg.env.reward.expected_samples > 0, "algo.shaping", a.shaping,
-           "expected_cost needs env.reward.expected_samples >= 1 (its potential is the env's expected cost)")
-    _check(a.shaping_scale >= 0, "algo.shaping_scale", a.shaping_scale, "must be >= 0")
     _check(a.ppo_epochs >= 1, "algo.ppo_epochs", a.ppo_epochs, "must be >= 1")
     _check(1 <= a.num_minibatches <= t.frames_per_batch, "algo.num_minibatches", a.num_minibatches,
            f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")

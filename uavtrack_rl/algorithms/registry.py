@@ -20,13 +20,13 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, LossModule, QMixerLoss, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater
 
-from uavtrack_rl.algorithms.guided import GuidedExploration, TeacherLabels
 from uavtrack_rl.algorithms.ppo import make_critic, make_masked_actor, make_ppo_loss
 from uavtrack_rl.algorithms.scripted import PlannerPolicy, PursuitPolicy, RandomPolicy, estimate_planner
+from uavtrack_rl.algorithms.teacher import TeacherLabels
 from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import UAVTrackingEnv
-from uavtrack_rl.modules import (StackedMultiAgentMLP, layer_norm_kwargs, make_q_policies, make_q_value_policy,
-                                  make_qtran_networks, make_zd_mixer_module, make_zdrl_actor)
+from uavtrack_rl.modules import (StackedMultiAgentMLP, make_q_policies, make_q_value_policy, make_qtran_networks,
+                                  make_zd_mixer_module, make_zdrl_actor)
 from uavtrack_rl.objectives import QTranLoss, TeacherMarginLoss, ZDRLLoss
 
 GROUP = "agents"
@@ -64,8 +64,7 @@ def _agent_mlp(env: UAVTrackingEnv, cfg: AlgoConfig, n_outputs: int) -> MultiAge
     """
     return StackedMultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=n_outputs, n_agents=env.n_agents,
                                 centralized=False, share_params=False, depth=cfg.hidden_layers,
-                                num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device,
-                                **layer_norm_kwargs(cfg.hidden_units, cfg.layer_norm))
+                                num_cells=cfg.hidden_units, activation_class=nn.ReLU, device=env.device)
 
 
 def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
@@ -83,18 +82,9 @@ def _q_actor(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int):
 
 
 def _reference(env: UAVTrackingEnv, cfg: AlgoConfig, name: str):
-    """``planner`` (estimate-based, ``algo.passes``) or ``pursuit``, as ``algo.guide`` / ``algo.teacher`` name it.
+    """``planner`` (estimate-based, ``algo.passes``) or ``pursuit``, as ``algo.teacher`` names it.
     The planner's move is read from the observation when ``env.obs.planner_hint`` already holds it."""
     return estimate_planner(env, cfg.passes) if name == "planner" else PursuitPolicy(env)
-
-
-def _guided(env: UAVTrackingEnv, cfg: AlgoConfig, explore_policy):
-    """``algo.guide``: the exploration policy with a share of the scenarios flown by a reference
-    (the teacher's labels when ``algo.teacher`` names the same one: it is not asked twice)."""
-    if cfg.guide == "none":
-        return explore_policy
-    guide = None if cfg.teacher == cfg.guide else _reference(env, cfg, cfg.guide)
-    return GuidedExploration(explore_policy, guide, env.num_envs, round(cfg.guide_fraction * env.num_envs))
 
 
 def _with_teacher(env: UAVTrackingEnv, cfg: AlgoConfig, algo: Algorithm) -> Algorithm:
@@ -137,7 +127,7 @@ def build_mixer_method(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) 
                       action_space=env.full_action_spec[ACTION])
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, policy, _guided(env, cfg, explore_policy), loss, updater, explore, per_episode)
+    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode)
 
 
 def _per_agent_done(batch: TensorDictBase) -> TensorDictBase:
@@ -162,7 +152,7 @@ def build_idqn(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
                   done=(GROUP, "done"), terminated=(GROUP, "terminated"))
     loss.make_value_estimator(gamma=cfg.gamma)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, policy, _guided(env, cfg, explore_policy), loss, updater, explore, per_episode,
+    return Algorithm(cfg.name, policy, explore_policy, loss, updater, explore, per_episode,
                      _per_agent_done)
 
 
@@ -171,15 +161,14 @@ def build_zdrl(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algor
     actor = make_zdrl_actor(env.obs_dim, env.n_agents, env.n_actions, cfg.n_quantiles, env.full_action_spec,
                             eps_init=float(cfg.eps_start), eps_end=float(cfg.eps_end),
                             annealing_num_steps=max(1, int(cfg.eps_fraction * total_frames)),
-                            depth=cfg.hidden_layers, num_cells=cfg.hidden_units, layer_norm=cfg.layer_norm,
-                            dueling=cfg.dueling, device=env.device)
+                            depth=cfg.hidden_layers, num_cells=cfg.hidden_units, device=env.device)
     mixer = make_zd_mixer_module(env.n_agents, cfg.n_quantiles, mean_mixer=cfg.mean_mixer,
                                  state_shape=(env.n_agents * env.obs_dim,),
                                  mixing_embed_dim=cfg.mixing_embed_dim, device=env.device)
     loss = ZDRLLoss(actor.value_network, mixer, gamma=cfg.gamma, n_quantiles=cfg.n_quantiles,
                     tau_grid=cfg.tau_grid, huber_eta=cfg.huber_eta, double_q=cfg.double_q)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, actor.policy, _guided(env, cfg, actor.exploration_policy), loss, updater,
+    return Algorithm(cfg.name, actor.policy, actor.exploration_policy, loss, updater,
                      actor.exploration_policy[-1], per_episode)
 
 
@@ -202,7 +191,7 @@ def build_qtran(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algo
                      lambda_opt=cfg.lambda_opt, lambda_nopt=cfg.lambda_nopt, td_loss=cfg.td_loss,
                      double_q=cfg.double_q)
     updater, per_episode = _updater(loss, cfg)
-    return Algorithm(cfg.name, nets.policy, _guided(env, cfg, nets.exploration_policy), loss, updater,
+    return Algorithm(cfg.name, nets.policy, nets.exploration_policy, loss, updater,
                      nets.exploration_policy[-1], per_episode)
 
 

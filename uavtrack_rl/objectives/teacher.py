@@ -6,7 +6,7 @@ DQfD's supervised term (Hester et al. 2018, eq. 2) on every UAV's values,
 
 averaged over the batch and the UAVs, with the max over the allowed actions and ``a_E`` the
 teacher's action in that state (``("agents", "teacher_action")``, written at collection by
-:class:`~uavtrack_rl.algorithms.guided.TeacherLabels`). It is zero once the teacher's action leads
+:class:`~uavtrack_rl.algorithms.teacher.TeacherLabels`). It is zero once the teacher's action leads
 every other allowed action by ``margin``; where the method's own loss (its TD or quantile
 regression, unchanged) ranks an action far above the teacher's, that evidence wins. Unlike DQfD the
 labels cover every stored state, the learner's own included (DAgger's labelling), not only the
@@ -25,12 +25,12 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
+from uavtrack_rl.keys import TEACHER_ACTION
 from uavtrack_rl.objectives._terms import total_loss
 
-TEACHER_ACTION = ("agents", "teacher_action")  # what TeacherLabels writes and the replay buffer keeps
 ACTION_MASK = ("agents", "action_mask")
 
-__all__ = ["TEACHER_ACTION", "TeacherMarginLoss", "large_margin_loss", "online_action_values"]
+__all__ = ["TeacherMarginLoss", "large_margin_loss", "online_action_values"]
 
 
 def large_margin_loss(values: Tensor, teacher_action: Tensor, action_mask: Tensor | None, margin: float) -> Tensor:

@@ -22,27 +22,23 @@ import torch
 from tensordict import TensorDictBase
 
 from uavtrack_rl.algorithms import Algorithm
+from uavtrack_rl.keys import TEACHER_ACTION
 from uavtrack_rl.objectives import total_loss
-from uavtrack_rl.objectives.teacher import TEACHER_ACTION
 
-# What the replay buffer keeps of a transition (the info outputs stay out of it).
+# What the replay buffer keeps of a transition: what the agents observe, do and get (the env's
+# info outputs stay out of it).
 BUFFER_KEYS = [
     ("agents", "observation"), ("agents", "action"), ("agents", "action_mask"), "state",
     ("next", "agents", "observation"), ("next", "agents", "action_mask"), ("next", "state"),
     ("next", "reward"), ("next", "agents", "reward"), ("next", "done"), ("next", "terminated"),
-    ("next", "truncated"), "crlb_full_power_m", ("next", "crlb_full_power_m"),
+    ("next", "truncated"),
 ]
 REWARD_KEYS = (("next", "reward"), ("next", "agents", "reward"))
 # TorchRL's key for the slots between a transition's observation and its "next" one: its value
 # estimators (VDN, QMIX, IDQN) and this project's losses (ZD-RL, QTRAN) discount by gamma ** it.
 STEPS_KEY = "steps_to_next_obs"
-# Buffer keys only some configurations have (n-step transitions; env.reward.expected_samples;
-# algo.teacher).
-OPTIONAL_BUFFER_KEYS = [STEPS_KEY, "expected_cost_full_power_m", ("next", "expected_cost_full_power_m"),
-                        TEACHER_ACTION]
-# algo.shaping: the info key whose transform is -Phi(s) / kappa (Phi the potential)
-_POTENTIALS = {"log_crlb": ("crlb_full_power_m", torch.log),
-               "expected_cost": ("expected_cost_full_power_m", lambda cost: cost)}
+# Buffer keys only some configurations have (n-step transitions; algo.teacher).
+OPTIONAL_BUFFER_KEYS = [STEPS_KEY, TEACHER_ACTION]
 _DONE_KEYS = ("done", "terminated", "truncated")
 _DIAGNOSTICS = ("entropy", "kl_approx", "clip_fraction")  # ClipPPOLoss outputs logged beside the losses
 
@@ -57,46 +53,20 @@ def finite_rows(td: TensorDictBase) -> torch.Tensor:
 
 
 def learning_rewards(td: TensorDictBase, algo_cfg: Any) -> TensorDictBase:
-    """The rewards a method learns from: the env's, potential-shaped and scaled (neither changes
-    the optimal policy; the evaluation always uses the env's own reward and error).
-
-    ``algo.shaping=log_crlb`` adds Ng et al.'s potential-based term
-    ``r' = r + gamma (1 - terminated) Phi(s') - Phi(s)`` with ``Phi(s) = -kappa ln(C(s) / 1 m)``,
-    ``kappa`` = ``algo.shaping_scale`` (reward units) and ``C(s)`` = the env's ``crlb_full_power_m``
-    (on an n-step transition ``gamma ** k`` and ``s'`` k slots on: the sum of the k shaped rewards):
-    the CRLB of the UAVs' geometry in that slot at full transmit power. A function of positions
-    only: the power of the slot before (not in the observation) does not enter it, and the log
-    tames the heavy tail of near-coplanar formations. ``algo.shaping=expected_cost``: the same term
-    with ``Phi(s) = -kappa C(s)``, ``C(s)`` = the env's ``expected_cost_full_power_m`` (the expected
-    ``min(error, clip)`` of the geometry at full power, ``env.reward.expected_samples`` draws); with
-    ``kappa = 1 / (1 - gamma)`` it is the value a geometry would have if it stayed, so the shaped
-    reward is about ``kappa`` times the slot's improvement of the expected cost. Then ``r'`` is
-    multiplied by ``algo.reward_scale``. Team and per-agent rewards alike.
-    """
-    bonus = None
-    if algo_cfg.shaping in _POTENTIALS:
-        alive = 1.0 - td.get(("next", "terminated")).to(td.get(("next", "reward")).dtype)
-        key, transform = _POTENTIALS[algo_cfg.shaping]
-        phi, phi_next = transform(td.get(key)), transform(td.get(("next", key)))  # -Phi / kappa
-        discount = algo_cfg.gamma  # an n-step transition: the potentials telescope to gamma ** k
-        if STEPS_KEY in td.keys():
-            discount = discount ** td.get(STEPS_KEY).to(phi.dtype)
-        bonus = algo_cfg.shaping_scale * (phi - discount * alive * phi_next)
+    """The rewards a method learns from: the env's, multiplied by ``algo.reward_scale`` (a scale
+    does not change the optimal policy; the evaluation always uses the env's own reward and error).
+    Team and per-agent rewards alike."""
+    if algo_cfg.reward_scale == 1.0:
+        return td
     for key in REWARD_KEYS:
-        if key not in td.keys(True):
-            continue
-        reward = td.get(key)
-        if bonus is not None:
-            reward = reward + (bonus if reward.dim() == bonus.dim() else bonus.unsqueeze(-2))
-        if algo_cfg.reward_scale != 1.0:
-            reward = reward * algo_cfg.reward_scale
-        td.set(key, reward)
+        if key in td.keys(True):
+            td.set(key, td.get(key) * algo_cfg.reward_scale)
     return td
 
 
 def replay_rows(data: TensorDictBase) -> TensorDictBase:
     """What the replay buffer keeps of a collected batch, one row per transition: ``BUFFER_KEYS``
-    and whichever ``OPTIONAL_BUFFER_KEYS`` the batch holds (n-step counts, expected costs, teacher labels)."""
+    and whichever ``OPTIONAL_BUFFER_KEYS`` the batch holds (n-step counts, teacher labels)."""
     return data.select(*BUFFER_KEYS).update(data.select(*OPTIONAL_BUFFER_KEYS, strict=False)).reshape(-1)
 
 
