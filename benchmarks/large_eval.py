@@ -30,12 +30,11 @@ from statistics import mean
 import torch
 
 from uavtrack_rl.algorithms import build_algorithm
-from uavtrack_rl.config import AlgoConfig, evaluation_config
+from uavtrack_rl.config import AlgoConfig
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.evaluate import load_policy_factory
 from uavtrack_rl.training.evaluation import evaluate
-from uavtrack_rl.training.runtime import keep_freed_memory
-from uavtrack_rl.training.sweep import reference_names
+from uavtrack_rl.training.sweep import REFERENCE_NAMES
 
 
 def scenario_errors(policy, env, seed: int, agreement: bool = False):
@@ -104,13 +103,11 @@ def main() -> None:
                         help="also each run's share of UAV decisions equal to the planner's on its own states")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    keep_freed_memory()
-    first_cfg, _ = load_policy_factory(args.runs[0])
-    cfg = evaluation_config(first_cfg)
+    cfg, _ = load_policy_factory(args.runs[0])
     env = make_env(cfg, num_envs=args.episodes, seed=args.seed)
     if args.spread:
         spread_of_small_sets(cfg)
-    errors = {name: scenario_errors(reference(name, env), env, args.seed) for name in reference_names()}
+    errors = {name: scenario_errors(reference(name, env), env, args.seed) for name in REFERENCE_NAMES}
     pursuit = errors["pursuit"]
     result: dict = {"episodes": args.episodes, "seed": args.seed, "policies": {}}
     print(f"{args.episodes} scenarios (seed {args.seed}); mean error (m) [95 % interval], ratio to pursuit [paired]")
@@ -128,7 +125,6 @@ def main() -> None:
     envs = {repr(cfg.env.obs): env}  # the observation options change no draw: the same scenarios and noise
     for run in args.runs:
         run_cfg, policy_for = load_policy_factory(run)
-        run_cfg = evaluation_config(run_cfg)
         if replace(run_cfg.env, obs=cfg.env.obs) != cfg.env or run_cfg.channel != cfg.channel:
             raise SystemExit(f"{run}: its scenario differs from {args.runs[0]}'s (beyond env.obs); "
                              "evaluate them separately")

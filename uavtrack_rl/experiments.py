@@ -20,11 +20,8 @@ TRAIN_PY = CONF_DIR.parent / "train.py"
 EXPERIMENTS = tuple(sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
 
 
-def learned_methods_of_fig12() -> str:
-    """Fig. 12's six methods, less QTRAN while this install's registry lacks it."""
-    from uavtrack_rl.algorithms import ALGORITHMS
-
-    return ",".join(m for m in ("zdrl", "vdn", "qmix", "qtran", "idqn", "mappo") if m in ALGORITHMS)
+#: Fig. 12's six learned methods, as a Hydra sweep value.
+FIG12_METHODS = "zdrl,vdn,qmix,qtran,idqn,mappo"
 
 
 def smoke_overrides(name: str) -> list[str]:
@@ -40,7 +37,7 @@ def smoke_overrides(name: str) -> list[str]:
         "fig04_trajectories": ["env=line,random", "algo=zdrl,vdn", "seed=0"],
         "fig09_quantiles": ["env=s_curve", "algo.n_quantiles=2,4", "algo.tau_grid=paper", "seed=0"],
         "fig10_channel": ["channel=suburban,dense_urban", "algo=zdrl", "seed=0"],
-        "fig12_learning_curves": [f"algo={learned_methods_of_fig12()}", "seed=0"],
+        "fig12_learning_curves": [f"algo={FIG12_METHODS}", "seed=0"],
         "table4_complexity": ["algo=zdrl,mappo", "seed=0"],
     }[name]
 
@@ -74,4 +71,4 @@ def smoke_results(root: str | Path, names: Sequence[str] | None = None, workers:
         return dict(zip(names, pool.map(one, names)))
 
 
-__all__ = ["EXPERIMENTS", "run_experiment", "smoke_overrides", "smoke_results", "learned_methods_of_fig12"]
+__all__ = ["EXPERIMENTS", "run_experiment", "smoke_overrides", "smoke_results", "FIG12_METHODS"]

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import torch
@@ -34,13 +33,12 @@ from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 
 from uavtrack_rl import CONF_DIR
-from uavtrack_rl.algorithms import ALGORITHMS, build_algorithm
+from uavtrack_rl.algorithms import Algorithm, build_algorithm
 from uavtrack_rl.config import (
     SPACE_KEYS,
     AlgoConfig,
     ConfigError,
     RootConfig,
-    evaluation_config,
     to_structured,
     validate_env_config,
     validate_train_config,
@@ -48,8 +46,7 @@ from uavtrack_rl.config import (
 from uavtrack_rl.envs import UAVTrackingEnv, make_env
 from uavtrack_rl.training.evaluation import evaluate
 
-#: Reference policies evaluated beside every learned one, in this order, where the registry has them
-#: (ALGORITHMS.md 5).
+#: Reference policies evaluated beside every learned one, in this order (ALGORITHMS.md 5).
 REFERENCE_NAMES = ("random", "pursuit", "planner")
 #: Config groups an override may switch, and the node their YAML is merged onto (the run's own).
 SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.localization"}
@@ -57,11 +54,6 @@ SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.loca
 EVALUATION_KEYS = ("train.eval_episodes", "train.eval_seed", "train.threads", "device")
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
-
-
-def reference_names() -> list[str]:
-    """The reference policies this install has (``random``, ``pursuit`` and, once merged, ``planner``)."""
-    return [name for name in REFERENCE_NAMES if name in ALGORITHMS]
 
 
 def _parse(overrides: Sequence[str], what: str) -> list[tuple[str, Any]]:
@@ -161,10 +153,10 @@ def evaluate_scenario(policy_for: Callable[[UAVTrackingEnv], Policy], cfg: RootC
     the trainer runs them, so with the run's own config this reproduces its final evaluation.
     """
     t = cfg.train
-    env = make_env(evaluation_config(cfg), num_envs=t.eval_episodes, seed=t.eval_seed)
+    env = make_env(cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
     metrics, rollout = evaluate(policy_for(env), env, t.eval_seed)
     record: dict[str, Any] = {"eval": metrics, "reference": {}}
-    for name in reference_names() if references is None else references:
+    for name in REFERENCE_NAMES if references is None else references:
         policy = build_algorithm(env, AlgoConfig(name=name), t.total_frames).policy
         with torch.random.fork_rng():  # the same random actions as the trainer's reference runs
             torch.manual_seed(t.eval_seed)
@@ -193,38 +185,30 @@ def plan(cfg: RootConfig) -> list[tuple[list[str], RootConfig]]:
     return points
 
 
-def record_scenarios(trainer: Any, results: dict[str, Any], choices: dict[str, str] | None = None
-                     ) -> dict[str, Any]:
-    """After training an experiment's run (``experiment.name`` set): evaluate ``trainer``'s final greedy
-    policy at the experiment's points, add ``experiment``, ``choices``, ``config`` and ``scenarios`` to
-    ``results`` and rewrite ``results.json``. A single run's results are returned unchanged."""
-    from uavtrack_rl.training.trainer import RESULTS
-
-    cfg: RootConfig = trainer.cfg
-    x = cfg.experiment
-    if x.name is None:  # a single run: results.json stays as the trainer wrote it
-        return results
+def experiment_results(cfg: RootConfig, algo: Algorithm, points: list[tuple[list[str], RootConfig]],
+                       choices: dict[str, str] | None = None) -> dict[str, Any]:
+    """After training an experiment's run (``experiment.name`` set): ``algo``'s final greedy policy
+    (a scripted one built again on each scenario's env, as it is shaped by its env) evaluated at
+    ``points`` (:func:`plan`). Returns what the run's ``results.json`` adds: ``experiment``,
+    ``choices``, ``config``, ``scenarios`` and ``scenarios_time_s`` (the trainer writes it)."""
     t0 = time.perf_counter()
-    if trainer.algo.trainable:
+    if algo.trainable:
         def policy_for(env):
-            return trainer.algo.policy
-    else:  # a scripted policy is shaped by its env
+            return algo.policy
+    else:
         def policy_for(env):
             return build_algorithm(env, cfg.algo, cfg.train.total_frames).policy
     scenarios = []
-    for overrides, scenario in plan(cfg):
-        record = evaluate_scenario(policy_for, scenario, episode_index=x.episode_index)
-        record = {"overrides": overrides, "x": _swept_value(scenario), **record}
-        scenarios.append(record)
-    results["experiment"] = {**asdict(x), "sweep_mode": cfg.sweep_mode,
-                             "preset": (choices or {}).get("preset")}
-    results["choices"] = dict(choices or {})
-    results["config"] = asdict(cfg)
-    results["scenarios"] = scenarios
-    results["scenarios_time_s"] = time.perf_counter() - t0
-    with open(Path(trainer.run_dir) / RESULTS, "w") as fh:
-        json.dump(results, fh, indent=2, default=float)
-    return results
+    for overrides, scenario in points:
+        record = evaluate_scenario(policy_for, scenario, episode_index=cfg.experiment.episode_index)
+        scenarios.append({"overrides": overrides, "x": _swept_value(scenario), **record})
+    return {
+        "experiment": {**asdict(cfg.experiment), "sweep_mode": cfg.sweep_mode, "preset": (choices or {}).get("preset")},
+        "choices": dict(choices or {}),
+        "config": asdict(cfg),
+        "scenarios": scenarios,
+        "scenarios_time_s": time.perf_counter() - t0,
+    }
 
 
 def _swept_value(cfg: RootConfig) -> Any:
@@ -233,4 +217,4 @@ def _swept_value(cfg: RootConfig) -> Any:
 
 
 __all__ = ["scenario_config", "check_same_spaces", "evaluate_scenario", "experiment_points", "plan",
-           "record_scenarios", "reference_names", "episode_record", "REFERENCE_NAMES"]
+           "experiment_results", "episode_record", "REFERENCE_NAMES"]

@@ -22,12 +22,11 @@ from tqdm.auto import tqdm
 
 from uavtrack_rl.algorithms import Algorithm, build_algorithm
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy, estimate_planner
-from uavtrack_rl.config import (RootConfig, evaluation_config, to_structured, validate_env_config,
-                                 validate_train_config)
+from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import make_env
+from uavtrack_rl.training import sweep
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
 from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
-from uavtrack_rl.training.runtime import keep_freed_memory
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
@@ -54,16 +53,15 @@ class Trainer:
         t = self.cfg.train
         if t.threads:
             torch.set_num_threads(t.threads)
-        if t.malloc_tuning:
-            keep_freed_memory()
         torch.manual_seed(self.cfg.seed)
         self.env = make_env(self.cfg, num_envs=self.cfg.num_envs, seed=self.cfg.seed)
-        self.eval_env = make_env(evaluation_config(self.cfg), num_envs=t.eval_episodes, seed=t.eval_seed)
+        self.eval_env = make_env(self.cfg, num_envs=t.eval_episodes, seed=t.eval_seed)
         self.algo: Algorithm = build_algorithm(self.env, self.cfg.algo, t.total_frames)
         self.counters = {"frames": 0, "episodes": 0, "iterations": 0, "batches": 0}
         self.timers = dict.fromkeys(TIMERS, 0.0)
         self.history: list[dict[str, Any]] = []
         self.reference: dict[str, dict[str, float]] = {}
+        self.extra_results: dict[str, Any] = {}  # what results.json adds after training (an experiment's scenarios)
         self.optimizer = None
         self.loop = None
         if self.algo.trainable:
@@ -221,6 +219,8 @@ class Trainer:
         return self.write_results()
 
     def write_results(self) -> dict[str, Any]:
+        """Write ``run_dir/results.json`` (the only writer of it) and return its content: the
+        counters, timers, final evaluation, references and history, then ``extra_results``."""
         final = self.history[-1] if self.history else {}
         it = self.counters["iterations"]
         results = {
@@ -232,6 +232,7 @@ class Trainer:
             "eval": {k: v for k, v in final.items() if k not in self.counters},
             "reference": self.reference,
             "history": self.history,
+            **self.extra_results,
         }
         with open(self.run_dir / RESULTS, "w") as fh:
             json.dump(results, fh, indent=2, default=float)
@@ -268,7 +269,7 @@ def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
 
 # Keys that may differ between a run's checkpoint and the config that finds it (auto_resume).
 _RUNTIME_KEYS = ("resume", "auto_resume", "device")
-_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes", "malloc_tuning")
+_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes")
 
 
 def _config_difference(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> str | None:
@@ -292,9 +293,8 @@ def run(cfg: Any, run_dir: str | Path, choices: dict[str, str] | None = None) ->
     with the configuration it was started with. With ``auto_resume`` (default) a ``run_dir`` that
     already holds a checkpoint of the same configuration continues from it (a requeued or restarted
     cluster job). After training, an experiment's scenarios are evaluated into ``results.json``
-    (:mod:`uavtrack_rl.training.sweep`); ``choices`` are Hydra's config-group choices, recorded there."""
-    from uavtrack_rl.training import sweep
-
+    (:func:`uavtrack_rl.training.sweep.experiment_results`); ``choices`` are Hydra's config-group
+    choices, recorded there."""
     state = None
     if cfg.resume:
         run_dir = Path(cfg.resume)
@@ -309,11 +309,14 @@ def run(cfg: Any, run_dir: str | Path, choices: dict[str, str] | None = None) ->
                              f"another configuration ({diff}); use a new run directory, continue it with "
                              f"resume={run_dir}, or set auto_resume=false to start it over")
     trainer = Trainer(cfg, run_dir, resume=state or False)
-    sweep.plan(trainer.cfg)  # every evaluation point validated before training
+    points = sweep.plan(trainer.cfg)  # every evaluation point validated before training
     if trainer.algo.trainable:
         trainer.logger.log_hparams(_flat_hparams(asdict(trainer.cfg)))
     results = trainer.train()
-    return sweep.record_scenarios(trainer, results, choices)
+    if trainer.cfg.experiment.name is None:  # a single run: results.json as training wrote it
+        return results
+    trainer.extra_results = sweep.experiment_results(trainer.cfg, trainer.algo, points, choices)
+    return trainer.write_results()
 
 
 __all__ = ["Trainer", "run"]
