@@ -12,14 +12,15 @@ Every default is the paper's value (SPEC.md) or a documented decision ([D] in RE
 from __future__ import annotations
 
 import contextlib
+import re
 import sys
-from dataclasses import asdict, dataclass, field, fields, make_dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, make_dataclass
 from typing import Any, List, Optional, get_type_hints
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from uavtrack_rl.algorithms.configs import METHOD_CONFIGS, AlgoConfig, method_keys
+from uavtrack_rl.algorithms.configs import METHOD_CONFIGS, AlgoConfig, key_owners, method_keys
 
 TRAJECTORIES = ("line", "c_curve", "s_curve", "random")
 NOISE_MODELS = ("range_sum", "bistatic", "fixed_snr")
@@ -27,9 +28,8 @@ INIT_MODES = ("ball", "distance")
 YAW_MODES = ("relative", "absolute")
 LOCALIZATIONS = ("tswls", "ml", "tracking")
 SWEEP_MODES = ("retrain", "evaluate")
-OBS_FRAMES = ("world", "body")
 PLANNER_HINTS = ("none", "move")
-GUIDES = ("none", "planner", "pursuit")
+TEACHERS = ("none", "planner", "pursuit")
 
 #: Config keys a trained policy is tied to: changing one at evaluation time would hand the policy an
 #: observation or action space (or a meaning of its entries) it was not trained on. Key -> why.
@@ -42,7 +42,6 @@ SPACE_KEYS = {
     "env.obs.include_estimate": "it adds three entries to every observation",
     "env.obs.include_teammates": "it adds the teammates' positions to every observation",
     "env.obs.include_time": "it adds an entry to every observation",
-    "env.obs.frame": "it changes the axes of the estimate and teammate offsets the networks were trained on",
     "env.obs.planner_hint": "it adds the BS's suggested move to every observation",
     "env.obs.planner_hint_passes": "it changes which move the BS suggests",
     "env.obs.position_scale": "it rescales the observations the networks were trained on",
@@ -180,12 +179,6 @@ class RewardConfig:
     error_clip_m: float = 1000.0  # [D]
     energy_weight: float = 0.0  # reward units per joule of transmit energy
     terminate_on_violation: bool = False  # [D]
-    # [D] extension (issue 8), learning only: 0 = the slot's realised error (the paper); K >= 1 =
-    # its conditional expectation given the flown geometry, estimated from K fresh draws of the
-    # slot's measurement noise (channel + ranges, the same positions, power and previous estimate,
-    # a separate generator): E[r' | s, a] = E[r | s, a], so the optimal policy is unchanged. The
-    # evaluation always uses the realised error (the trainer's eval env sets 0).
-    expected_samples: int = 0
 
 
 @dataclass
@@ -195,7 +188,6 @@ class ObsConfig:
     include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
     include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
-    frame: str = "world"  # [D] axes of the estimate / teammate offsets: world | body (rotated by -heading about z)
     # [D] extension: the BS's suggested move (none | move: a one-hot over the UAV's U moves, the
     # CRLB-greedy planner's pick for the BS's last estimate, ALGORITHMS.md 5; envs/planning.py)
     planner_hint: str = "none"
@@ -264,7 +256,6 @@ class ChannelConfig:
 TAU_GRIDS = ("paper", "midpoint")
 MEAN_MIXERS = ("sum", "qmix")
 TD_LOSSES = ("smooth_l1", "l2", "l1")
-SHAPINGS = ("none", "log_crlb", "expected_cost")
 
 
 def _algo_node_class() -> type:
@@ -300,9 +291,6 @@ class TrainConfig:
     checkpoint_every_batches: int = 10
     save_buffer: bool = False
     threads: int = 0  # torch CPU threads, 0 = torch default
-    # [D] keep freed memory in the process heap (glibc mallopt; uavtrack_rl.training.runtime):
-    # faster updates and env steps, identical numbers; false = the C library's defaults
-    malloc_tuning: bool = True
     progress: bool = True
     max_minutes: Optional[float] = None  # stop (cleanly, with results) after this wall time
 
@@ -379,14 +367,6 @@ def register_configs() -> None:
 register_configs()
 
 
-def evaluation_config(cfg: "RootConfig") -> "RootConfig":
-    """``cfg`` as an evaluation env sees it: the paper's realised reward (``env.reward.expected_samples``
-    is a learning-only option), everything else unchanged."""
-    if cfg.env.reward.expected_samples == 0:
-        return cfg
-    return replace(cfg, env=replace(cfg.env, reward=replace(cfg.env.reward, expected_samples=0)))
-
-
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
     if not cond:
         raise ConfigError(key, value, allowed)
@@ -450,15 +430,8 @@ def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "e
     _check(r.violation_penalty >= 0, f"{p}.reward.violation_penalty", r.violation_penalty, "must be >= 0")
     _check(r.error_clip_m > 0, f"{p}.reward.error_clip_m", r.error_clip_m, "must be > 0 m")
     _check(r.energy_weight >= 0, f"{p}.reward.energy_weight", r.energy_weight, "must be >= 0")
-    _check(r.expected_samples >= 0, f"{p}.reward.expected_samples", r.expected_samples,
-           "must be >= 0 (0 = the realised error)")
-    _check(r.expected_samples == 0 or (r.mode == "paper" and env.localization.name in ("tswls", "ml")),
-           f"{p}.reward.expected_samples", r.expected_samples,
-           f"must be 0 unless {p}.reward.mode=paper and {p}.localization.name is tswls or ml (got "
-           f"{r.mode!r}, {env.localization.name!r}: the tracking filter's state is not redrawn)")
     o = env.obs
     _check(o.position_scale > 0, f"{p}.obs.position_scale", o.position_scale, "must be > 0")
-    _check(o.frame in OBS_FRAMES, f"{p}.obs.frame", o.frame, f"must be one of {list(OBS_FRAMES)}")
     _check(o.range_scale > 0, f"{p}.obs.range_scale", o.range_scale, "must be > 0")
     _check(o.planner_hint in PLANNER_HINTS, f"{p}.obs.planner_hint", o.planner_hint,
            f"must be one of {list(PLANNER_HINTS)}")
@@ -501,9 +474,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     check("hidden_layers", lambda a: a.hidden_layers >= 1 and a.hidden_units >= 1, "must both be >= 1",
           lambda a: (a.hidden_layers, a.hidden_units), "hidden_layers/hidden_units")
     check("n_quantiles", lambda a: a.n_quantiles >= 1, "must be >= 1")
-    check("guide", lambda a: a.guide in GUIDES, f"must be one of {list(GUIDES)}")
-    check("guide_fraction", lambda a: 0.0 <= a.guide_fraction <= 1.0, "must lie in [0, 1]")
-    check("teacher", lambda a: a.teacher in GUIDES, f"must be one of {list(GUIDES)}")
+    check("teacher", lambda a: a.teacher in TEACHERS, f"must be one of {list(TEACHERS)}")
     check("teacher_weight", lambda a: a.teacher_weight >= 0, "must be >= 0")
     check("teacher_margin", lambda a: a.teacher_margin >= 0, "must be >= 0")
     check("tau_grid", lambda a: a.tau_grid in TAU_GRIDS, f"must be one of {list(TAU_GRIDS)}")
@@ -522,10 +493,6 @@ def validate_train_config(cfg: "RootConfig") -> None:
           lambda a: (a.eps_start, a.eps_end), "eps_start/eps_end")
     check("eps_fraction", lambda a: 0 < a.eps_fraction <= 1, "must lie in (0, 1]")
     check("reward_scale", lambda a: a.reward_scale > 0, "must be > 0 (a scale keeps the optimal policy)")
-    check("shaping", lambda a: a.shaping in SHAPINGS, f"must be one of {list(SHAPINGS)}")
-    check("shaping", lambda a: a.shaping != "expected_cost" or cfg.env.reward.expected_samples > 0,
-          "expected_cost needs env.reward.expected_samples >= 1 (its potential is the env's expected cost)")
-    check("shaping_scale", lambda a: a.shaping_scale >= 0, "must be >= 0")
     check("ppo_epochs", lambda a: a.ppo_epochs >= 1, "must be >= 1")
     check("num_minibatches", lambda a: 1 <= a.num_minibatches <= t.frames_per_batch,
           f"must lie in [1, train.frames_per_batch={t.frames_per_batch}]")
@@ -599,7 +566,9 @@ def _algo_values(node: Any, prefix: str) -> tuple[type, dict[str, Any]]:
     values = {key: value for key, value in values.items() if value is not None}
     for key, value in values.items():
         if key not in keys:
-            raise ConfigError(f"{prefix}.{key}", value, f"not a key of algo={name}; its keys: {keys}")
+            owners = key_owners(key)
+            raise ConfigError(f"{prefix}.{key}", value, f"not a key of algo={name}"
+                              + (f" (a key of {owners})" if owners else "") + f"; algo={name} has {keys}")
     return METHOD_CONFIGS[name], values
 
 
@@ -632,19 +601,54 @@ def to_structured(cfg: Any, schema: type = RootConfig, prefix: str = "") -> Any:
     return OmegaConf.to_object(merged)
 
 
+def _chosen(group: str, overrides: list[str], default: str) -> str:
+    """The option of config group ``group`` the overrides choose (``algo=vdn``), else ``default``."""
+    chosen = default
+    for item in overrides:
+        name, sep, value = item.lstrip("+~").partition("=")
+        if sep and name == group:
+            chosen = value
+    return chosen
+
+
+def _unknown_key_line(key: str, value: str, overrides: list[str]) -> str:
+    """``invalid config value KEY=VALUE: not a key of ...`` with the keys its node does have."""
+    parent, _, leaf = key.rpartition(".")
+    if parent == "algo":
+        name = _chosen("algo", overrides, AlgoConfig.name)
+        if name in METHOD_CONFIGS:
+            owners = key_owners(leaf)
+            return str(ConfigError(key, value, f"not a key of algo={name}" + (f" (a key of {owners})" if owners
+                                   else " nor of any method") + f"; algo={name} has {method_keys(name)}"))
+    node = OmegaConf.select(OmegaConf.structured(RootConfig), parent) if parent else OmegaConf.structured(RootConfig)
+    if isinstance(node, DictConfig):
+        return str(ConfigError(key, value, f"not a key of {parent or 'the root'}; it has {list(node.keys())}"))
+    return str(ConfigError(key, value, "not a config key"))
+
+
 def _hydra_error_line(err: BaseException, overrides: list[str]) -> str:
     """One line for an error of Hydra's composition: the override's key and value (where the error
-    names one) and the reason, e.g. ``invalid config value algo.lrr=0.1: Key 'lrr' is not in struct``."""
+    names one) and what is allowed, e.g. ``invalid config value algo.lrr=0.1: not a key of algo=zdrl; ...``."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
     cause = err.__cause__ if err.__cause__ is not None else err
+    text = str(err).split("Config search path")[0]  # Hydra's search path says nothing about the value
     reason = " ".join(str(cause).split("\n")[0].split())
     key = getattr(cause, "full_key", None)
-    if key is None and "'" in str(err):  # "Could not override 'algo.lrr'." / "Could not find 'algo/foo'"
-        key = str(err).split("'")[1]
-    message = " ".join(line.strip() for line in str(err).split("\n") if line.strip())
+    found = re.search(r"Could not (?:override|find|load|append to) '([^']+)'", text)
+    if key is None and found:  # "Could not override 'algo.lrr'." / "Could not find 'algo/foo'"
+        key = found.group(1)
+    message = " ".join(line.strip() for line in text.split("\n") if line.strip())
+    if key and "/" in key and "Available options in" in message:  # algo=foo: an unknown option of a group
+        group, _, value = key.rpartition("/")
+        options = message.split("Available options in", 1)[1].split(":", 1)[1].split()
+        return str(ConfigError(group.replace("/", "."), value, f"must be one of {options}"))
     if key:
-        for item in overrides:
+        for item in reversed(overrides):  # the last one of a key is the one that counts
             name, sep, value = item.lstrip("+~").partition("=")
             if sep and name in (key, key.replace("/", ".")):
+                if isinstance(cause, (ConfigKeyError, ConfigAttributeError)) and "not in" in reason:
+                    return _unknown_key_line(name, value, overrides)
                 return f"invalid config value {name}={value}: {reason if reason != message else message}"
     return message if reason in message else f"{message}: {reason}"
 

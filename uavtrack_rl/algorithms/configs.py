@@ -30,6 +30,7 @@ class AlgoConfig:
     """The keys of every method."""
 
     off_policy: ClassVar[bool] = False  # trained by the off-policy loop (replay buffer)
+    group: ClassVar[str] = "every method"  # who has the keys this class adds (error messages)
 
     name: str = "zdrl"  # the method (choose it with algo=NAME)
     # [D] extension (off-policy): none | planner | pursuit labels every collected state with its action, and a
@@ -40,20 +41,13 @@ class AlgoConfig:
     teacher_weight: float = 1.0  # lambda of the margin loss beside the method's own loss (algo.teacher != none)
     teacher_margin: float = 10.0  # l(a_E, a) for a != a_E, in (scaled) reward units
     passes: int = 2  # [D] planner (the reference and the teacher): coordinate-descent sweeps over the UAVs per slot
-    # deleted by the core cleanup
-    guide: str = "none"  # [D] extension (value-based): none | planner | pursuit flies a share of the training scenarios
-    guide_fraction: float = 0.25  # the share of the training scenarios the guide flies (algo.guide != none)
-    layer_norm: bool = False  # [D] extension: parameter-free LayerNorm before each hidden ReLU (ZD-RL, VDN, QMIX, IDQN)
-    dueling: bool = False  # [D] extension (ZD-RL): quantile head = V(o) + A(o, a) - mean_a A(o, a)
-    # potential-based shaping, learning only: none | log_crlb (Phi = -kappa ln CRLB_full_power) |
-    # expected_cost (Phi = -kappa x the geometry's expected cost at full power; env.reward.expected_samples >= 1)
-    shaping: str = "none"
-    shaping_scale: float = 100.0  # kappa of Phi(s), reward units
 
 
 @dataclass
 class LearnerConfig(AlgoConfig):
     """The keys of every trained method."""
+
+    group: ClassVar[str] = "the trained methods"
 
     gamma: float = 0.9  # Table III
     lr: float = 5.0e-4  # Table III
@@ -68,6 +62,7 @@ class OffPolicyConfig(LearnerConfig):
     """The keys of the replay learners (docs/methods.md §3)."""
 
     off_policy: ClassVar[bool] = True
+    group: ClassVar[str] = "the off-policy methods"
 
     n_steps: int = 1  # [D] extension: n-step targets; 1 = the paper's one-step TD
     double_q: bool = False  # [D] target argmax with the target network (False) or online (True)
@@ -182,6 +177,20 @@ def method_config(name: str, **values) -> AlgoConfig:
     return METHOD_CONFIGS[name](name=name, **values)
 
 
+def key_owners(key: str) -> str:
+    """Who has ``key``: the shared class that adds it (``the off-policy methods (zdrl, vdn, ...)``)
+    or the methods that add it themselves (``algo=qmix, algo=zdrl``); ``''`` for no method."""
+    names = [name for name, cls in METHOD_CONFIGS.items() if key in {f.name for f in fields(cls)}]
+    if not names:
+        return ""
+    for base in (AlgoConfig, LearnerConfig, OffPolicyConfig):
+        if key in base.__dataclass_fields__ and "group" in vars(base):
+            members = [name for name, cls in METHOD_CONFIGS.items() if issubclass(cls, base)]
+            if members == names:
+                return f"{base.group} ({', '.join(names)})"
+    return ", ".join(f"algo={name}" for name in names)
+
+
 def method_keys(name: str) -> list[str]:
     """The keys of ``algo=name``, in the class's order."""
     return [f.name for f in fields(METHOD_CONFIGS[name])]
@@ -189,4 +198,4 @@ def method_keys(name: str) -> list[str]:
 
 __all__ = ["AlgoConfig", "LearnerConfig", "OffPolicyConfig", "ZDRLConfig", "VDNConfig", "QMIXConfig", "IDQNConfig",
            "QTRANConfig", "MAPPOConfig", "IPPOConfig", "PlannerConfig", "PursuitConfig", "RandomConfig",
-           "METHOD_CONFIGS", "method_config", "method_keys"]
+           "METHOD_CONFIGS", "key_owners", "method_config", "method_keys"]
