@@ -1,7 +1,7 @@
 """The paper's experiments as multiruns: names, the smoke-sized sweep, and a runner.
 
-``python train.py -m +experiment=NAME preset=...`` runs one experiment; :func:`run_experiment` is
-that command from Python, and :func:`smoke_results` runs every experiment at the smallest size that
+``python -m uavtrack_rl.train -m +experiment=NAME preset=...`` (``python train.py -m ...`` in a
+checkout) runs one experiment; :func:`run_experiment` is that command from Python, and :func:`smoke_results` runs every experiment at the smallest size that
 still draws its figure (the tests and ``notebooks/reproduce_paper.ipynb`` use it).
 """
 
@@ -13,9 +13,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Sequence
 
+import uavtrack_rl
 from uavtrack_rl import CONF_DIR
 
-TRAIN_PY = CONF_DIR.parent / "train.py"
+#: The directory holding the package (a checkout's root, or site-packages): the training command's
+#: working directory, so ``python -m uavtrack_rl.train`` imports this copy of the package.
+PACKAGE_PARENT = Path(uavtrack_rl.__file__).resolve().parent.parent
 #: Every experiment of ``conf/experiment/`` (EXPERIMENTS.md), in the paper's order.
 EXPERIMENTS = tuple(sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
 
@@ -44,12 +47,12 @@ def smoke_overrides(name: str) -> list[str]:
 
 def run_experiment(name: str, sweep_dir: str | Path, overrides: Sequence[str] = (), preset: str = "smoke",
                    timeout_s: float | None = None) -> subprocess.CompletedProcess:
-    """``python train.py -m +experiment=NAME preset=PRESET OVERRIDES hydra.sweep.dir=SWEEP_DIR``."""
+    """``python -m uavtrack_rl.train -m +experiment=NAME preset=PRESET OVERRIDES hydra.sweep.dir=SWEEP_DIR``."""
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}: must be one of {list(EXPERIMENTS)}")
-    args = [sys.executable, str(TRAIN_PY), "-m", f"+experiment={name}", f"preset={preset}", *overrides,
+    args = [sys.executable, "-m", "uavtrack_rl.train", "-m", f"+experiment={name}", f"preset={preset}", *overrides,
             f"hydra.sweep.dir={Path(sweep_dir).resolve()}"]
-    return subprocess.run(args, capture_output=True, text=True, timeout=timeout_s, cwd=CONF_DIR.parent)
+    return subprocess.run(args, capture_output=True, text=True, timeout=timeout_s, cwd=PACKAGE_PARENT)
 
 
 def smoke_results(root: str | Path, names: Sequence[str] | None = None, workers: int = 2,
