@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from uavtrack_rl.config import ConfigError, to_structured
+from uavtrack_rl.config import one_line_errors, to_structured
 
 RUN_DIR_KEY = "RUN_DIR"  # how errors name the run directory argument
 
@@ -105,10 +105,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="also store evaluation scenario INDEX's trajectories")
     args = parser.parse_args(argv)
     try:
-        record = evaluate_run(args.run_dir, args.overrides, references=not args.no_references,
-                              episode_index=args.episode)
-    except (ConfigError, ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
+        with one_line_errors(args.overrides):  # a bad key or value: one line naming it, exit status 2
+            record = evaluate_run(args.run_dir, args.overrides, references=not args.no_references,
+                                  episode_index=args.episode)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
     out = args.out or default_output(args.run_dir, args.overrides)
     out.parent.mkdir(parents=True, exist_ok=True)
