@@ -1,12 +1,15 @@
 """Typed configuration: dataclasses registered with Hydra's ConfigStore, and their validation.
 
 The YAML files under ``conf/`` are merged into these dataclasses, so an unknown key or a value of
-the wrong type stops composition with Hydra's own error naming the key. Range checks that a type
-cannot express (a negative speed, ``l_min_m > l_max_m``, an empty power list, an unknown trajectory)
-live in :func:`validate_env_config` and raise :class:`ConfigError` naming the key, the value and what
-is allowed, before anything is built.
+the wrong type stops composition naming the key. The ``algo`` node becomes the chosen method's own
+class (:mod:`uavtrack_rl.algorithms.configs`): a key of another method is refused naming the key and
+the method. Range checks that a type cannot express (a negative speed, ``l_min_m > l_max_m``, an
+empty power list, an unknown trajectory) live in :func:`validate_env_config` and
+:func:`validate_train_config` and raise :class:`ConfigError` naming the key, the value and what is
+allowed, before anything is built; :func:`one_line_errors` turns any of these into one line on
+stderr for the command line.
 
-Every default is the paper's value (SPEC.md) or a documented decision ([D] in README's table).
+Every default is the paper's value or a documented decision (docs/decisions.md).
 """
 
 from __future__ import annotations

@@ -5,6 +5,9 @@ Library pieces used as they are: TorchRL's ``QValueModule``, ``VDNMixer``, ``QMi
 drop-in evaluations (``StackedMultiAgentMLP``, ``MaskedEGreedyModule``, issue 10). This project adds
 the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss, QTRAN's networks and
 loss (``uavtrack_rl.modules`` / ``uavtrack_rl.objectives``) and the scripted reference policies (``uavtrack_rl.algorithms.scripted``).
+
+:data:`ALGORITHMS` pairs each method's config class (:mod:`uavtrack_rl.algorithms.configs`, whose
+``METHOD_CONFIGS`` holds the method names once) with its builder.
 """
 
 from __future__ import annotations
