@@ -12,6 +12,7 @@ Examples::
     python -m uavtrack_rl.evaluate outputs/2026-12-15/17-00-00 env.trajectory.speed_mps=22
     python -m uavtrack_rl.evaluate RUN env.init.mode=distance env.init.distance_m=300 --out d300.json
     python -m uavtrack_rl.evaluate RUN channel=dense_urban env=c_curve
+    python -m uavtrack_rl.evaluate RUN --policy onnx   # the models of python -m uavtrack_rl.export RUN
 
 An override may change the scenario (``env.*``, ``channel.*``, ``env=NAME``, ``channel=NAME``,
 ``localization=NAME``) and the evaluation set (``train.eval_episodes``, ``train.eval_seed``); one
@@ -54,12 +55,19 @@ def load_policy_factory(run_dir: str | Path) -> tuple[Any, Any]:
 
 
 def evaluate_run(run_dir: str | Path, overrides: Sequence[str] = (), references: bool = True,
-                 episode_index: int | None = None) -> dict[str, Any]:
+                 episode_index: int | None = None, policy: str = "torch",
+                 models_dir: str | Path | None = None) -> dict[str, Any]:
     """The scenario record (``eval``, ``reference``, optional ``episode``) of ``run_dir``'s policy on
-    its configuration with ``overrides`` applied (see the module docstring)."""
+    its configuration with ``overrides`` applied (see the module docstring). ``policy="onnx"`` flies
+    the run's exported models (``models_dir``, default ``RUN_DIR/export``; :mod:`uavtrack_rl.export`)."""
     from uavtrack_rl.training.sweep import check_same_spaces, evaluate_scenario, scenario_config
 
-    trained, policy_for = load_policy_factory(run_dir)
+    if policy == "onnx":
+        from uavtrack_rl.export import onnx_policy_factory
+
+        trained, policy_for = onnx_policy_factory(run_dir, models_dir)
+    else:
+        trained, policy_for = load_policy_factory(run_dir)
     scenario = scenario_config(trained, overrides)
     if overrides:
         check_same_spaces(trained, scenario, overrides)
@@ -103,18 +111,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-references", action="store_true", help="evaluate the trained policy only")
     parser.add_argument("--episode", type=int, default=None, metavar="INDEX",
                         help="also store evaluation scenario INDEX's trajectories")
+    parser.add_argument("--policy", choices=("torch", "onnx"), default="torch",
+                        help="fly the torch policy or the run's exported ONNX models (python -m uavtrack_rl.export)")
+    parser.add_argument("--models", type=Path, default=None, metavar="DIR",
+                        help="the exported models of --policy onnx (default RUN_DIR/export)")
     args = parser.parse_args(argv)
     try:
         record = evaluate_run(args.run_dir, args.overrides, references=not args.no_references,
-                              episode_index=args.episode)
+                              episode_index=args.episode, policy=args.policy, models_dir=args.models)
     except (ConfigError, ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     out = args.out or default_output(args.run_dir, args.overrides)
+    if args.policy != "torch":
+        record["policy"] = args.policy
+        out = args.out or out.with_suffix(f".{args.policy}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=2, default=float))
     scenario = " ".join(args.overrides) or "the run's own"
-    print(f"{record['algo']} (seed {record['seed']}) from {args.run_dir}, scenario: {scenario}")
+    flown = "" if args.policy == "torch" else f" ({args.policy} models)"
+    print(f"{record['algo']} (seed {record['seed']}) from {args.run_dir}{flown}, scenario: {scenario}")
     print(format_table(record))
     print(f"written: {out}")
     return 0
