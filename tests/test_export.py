@@ -26,7 +26,7 @@ def runs(tmp_path_factory):
     out = {}
     for method in METHODS:
         run_dir = tmp_path_factory.mktemp(method)
-        Trainer(compose_config([f"algo={method}", "preset=smoke", "recipe=paper"]), run_dir).train()
+        Trainer(compose_config([f"algo={method}", "preset=smoke", "recipe=paper", "train.threads=1"]), run_dir).train()
         assert export.main([str(run_dir)]) == 0
         out[method] = run_dir
     return out
@@ -100,6 +100,38 @@ def test_evaluate_policy_onnx_reproduces_the_final_evaluation(runs, method, caps
     assert record["policy"] == "onnx"
     expected = evaluate_cli.format_table({"algo": method, "eval": final["eval"], "reference": {}})
     assert "\n".join(onnx_lines[1:3]) == expected
+
+
+def test_evaluate_policy_onnx_on_another_scenario_matches_torch(runs, capsys):
+    """An override flies the same exported models on another scenario: the same row as the torch policy."""
+    run_dir, overrides = runs["zdrl"], ["env.trajectory.speed_mps=22", "train.eval_episodes=4"]
+    assert evaluate_cli.main([str(run_dir), *overrides, "--policy", "onnx", "--no-references"]) == 0
+    onnx_lines = capsys.readouterr().out.splitlines()
+    assert evaluate_cli.main([str(run_dir), *overrides, "--no-references"]) == 0
+    assert onnx_lines[1:-1] == capsys.readouterr().out.splitlines()[1:-1]
+
+
+@pytest.mark.parametrize("method", ["qtran", "ippo"])
+def test_other_methods_with_the_planner_hint_export_the_same_decisions(tmp_path, method):
+    """QTRAN's utilities and IPPO's actor, on the default recipe's observation (the BS's suggested move
+    appended as a one-hot of n_moves columns): ONNX and TorchScript choose the torch action."""
+    Trainer(compose_config([f"algo={method}", "preset=smoke", "train.threads=1"]), tmp_path).train()
+    models = export.export_run(tmp_path, tmp_path / "models")
+    spec = json.loads((models / export.SPEC_FILE).read_text())
+    hint = spec["observation"]["columns"][-1]
+    assert hint["name"] == "planner_hint" and hint["columns"] == [spec["obs_dim"] - spec["action"]["n_moves"],
+                                                                   spec["obs_dim"]]
+    report = export.check_agreement(tmp_path, models, n=1_000)
+    assert report["onnx_equal"] == report["torchscript_equal"] == dict.fromkeys(AGENTS, 1_000)
+
+
+def test_missing_run_and_missing_models_are_refused_in_one_line(runs, tmp_path, capsys):
+    assert export.main([str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "RUN_DIR=" in err and "checkpoint.pt" in err
+    assert evaluate_cli.main([str(runs["vdn"]), "--policy", "onnx", "--models", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--models=" in err and "python -m uavtrack_rl.export" in err
 
 
 def test_scripted_run_is_refused_in_one_line(tmp_path, capsys):

@@ -207,21 +207,20 @@ def _observation_columns(cfg: Any, n_agents: int, n_moves: int) -> list[dict[str
          "(0 for the active UAV)", "scale": rng, "unit": "m * scale"},
     ]
     c = 6
-    frame = getattr(o, "frame", "world")
     if o.include_estimate:
         cols.append({"columns": [c, c + 3], "name": "estimate_offset", "meaning": "the BS's last target estimate "
-                     f"minus the UAV's position ({frame} frame) times position_scale", "scale": pos, "unit": "m * scale"})
+                     f"minus the UAV's position (world frame) times position_scale", "scale": pos, "unit": "m * scale"})
         c += 3
     if o.include_teammates:
         w = 3 * (n_agents - 1)
         cols.append({"columns": [c, c + w], "name": "teammate_offsets", "meaning": "the other UAVs' positions minus "
-                     f"the UAV's, in UAV index order ({frame} frame), times position_scale", "scale": pos,
+                     f"the UAV's, in UAV index order (world frame), times position_scale", "scale": pos,
                      "unit": "m * scale"})
         c += w
     if o.include_time:
         cols.append({"columns": [c, c + 1], "name": "time", "meaning": "slot / episode_slots", "unit": "1"})
         c += 1
-    if getattr(o, "planner_hint", "none") != "none":
+    if o.planner_hint != "none":
         cols.append({"columns": [c, c + n_moves], "name": "planner_hint", "meaning": "one-hot of the move the BS's "
                      "CRLB planner suggests (computed at the BS, sent to the UAV)", "unit": "1"})
     return cols
