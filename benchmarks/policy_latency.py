@@ -15,7 +15,7 @@ greedy flights:
   would, one after the other here).
 
 It prints p50 and p99 in microseconds, the model sizes in KB (the active UAV's file; the five
-files together) and the machine's load average, as a Markdown table (docs/export.md).
+files together) and the machine's load average, as a Markdown table (docs/ecosystem.md).
 """
 
 from __future__ import annotations

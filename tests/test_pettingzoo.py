@@ -111,7 +111,7 @@ def test_torchrl_pettingzoo_wrapper_round_trip_matches_native_env():
 
 
 def test_plain_loop_from_the_docs_runs_an_episode():
-    """The loop of docs/pettingzoo.md: masked random actions until every agent is done."""
+    """A plain masked random loop until every agent is done (docs/ecosystem.md)."""
     env = UAVTrackingParallelEnv(overrides=SHORT)
     obs, infos = env.reset(seed=42)
     steps, errors = 0, []
@@ -121,3 +121,21 @@ def test_plain_loop_from_the_docs_runs_an_episode():
         errors.append(infos["active"]["error_m"])
         steps += 1
     assert steps == 12 and all(np.isfinite(errors))
+
+
+def test_training_loop_of_the_docs_updates_every_uavs_network():
+    """docs/ecosystem.md §2's plain PettingZoo training loop, run as written for two episodes: every
+    UAV's network gets a gradient and two Adam steps, each episode's return sums 30 team rewards."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "ecosystem.md").read_text()
+    section = text.split("## 2. Training it with a plain PettingZoo loop", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "range(10)" in code
+    scope: dict = {}
+    exec(compile(code.replace("range(10)", "range(2)"), "docs/ecosystem.md", "exec"), scope)
+    assert len(scope["returns"]) == 2 and all(np.isfinite(scope["returns"]))
+    assert len(scope["rewards"]) == 30 and scope["returns"][-1] == pytest.approx(sum(scope["rewards"]))
+    for agent, net in scope["nets"].items():
+        assert net.weight.grad is not None and bool(net.weight.grad.abs().sum() > 0), agent
+        assert scope["optimizer"].state[net.weight]["step"] == 2

@@ -171,6 +171,10 @@ def uav_policies(cfg: Any, algo: Any, env: Any) -> dict[str, UAVPolicy]:
     name = cfg.algo.name
     mask = env.reset()["agents", "action_mask"][0]  # (A, U): each UAV's own actions, ascending
     n_pitch = len(cfg.env.kinematics.pitch_grid_deg)
+    for m, row in enumerate(mask):  # a UAV's own action i is the env's action i: the allowed ones come first
+        if not bool(row[: int(row.sum())].all()):
+            raise ExportError(f"cannot export algo={name}: UAV {m}'s allowed actions are not the first "
+                              f"{int(row.sum())} of the env's {row.numel()}, so its own action index is not the env's")
     out: dict[str, UAVPolicy] = {}
     if name in _Q_METHODS:
         net = _find_greedy_net(algo.policy)
