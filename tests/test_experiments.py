@@ -149,7 +149,11 @@ def _check_point(name: str, multirun: Path, out: Path) -> None:
             per_seed = [s["eval"]["error_m"] for r in zd for s in r["scenarios"] if float(s["x"]) == float(row["x"])]
             expected = sum(per_seed) / len(per_seed)
         assert math.isclose(float(row["mean"]), expected, rel_tol=1e-12)
-        assert float(row["ci_low"]) <= float(row["mean"]) <= float(row["ci_high"])
+        if int(row["n"]) >= 2:
+            assert float(row["ci_low"]) <= float(row["mean"]) <= float(row["ci_high"])
+        else:  # one seed: no interval (none is written)
+            assert row["ci_low"] == row["ci_high"] == ""
+        assert len(row["median_values"].split(";")) == int(row["n"])  # per-seed medians for the median panel
         refs = {r["series"] for r in _rows(out / f"{name}.csv") if r["kind"] == "reference"}
         assert {"random", "pursuit"} <= refs  # every error figure draws the references
         if any("planner" in s["reference"] for r in results for s in r["scenarios"]):
@@ -345,14 +349,157 @@ def test_statistics_follow_the_stated_rules():
     assert list(smoothed) == rewards
     assert convergence_index(rewards, 0.05, 1) == 3  # -210 is within 10 of -200, -300 is not
     assert convergence_index(rewards, 0.05, 3) == 5  # the 3-evaluation average reaches the band later
-    s = summarize([1.0, 2.0, 6.0], level=0.95, resamples=2000, seed=0)
-    assert s["mean"] == 3.0 and s["median"] == 2.0 and 1.0 <= s["ci_low"] < 3.0 < s["ci_high"] <= 6.0
-    one = summarize([4.0], level=0.95, resamples=100, seed=0)
-    assert one["ci_low"] == one["ci_high"] == 4.0
-    gain = percent_gain([60.0, 60.0], [100.0, 100.0], lower_is_better=True, level=0.95, resamples=100, seed=0)
-    assert gain["gain_pct"] == pytest.approx(40.0)
-    reward_gain = percent_gain([-60.0], [-100.0], lower_is_better=False, level=0.95, resamples=100, seed=0)
-    assert reward_gain["gain_pct"] == pytest.approx(40.0)
+    s = summarize([1.0, 2.0, 6.0], level=0.95)
+    assert s["mean"] == 3.0 and s["median"] == 2.0 and s["ci_low"] < 1.0 and s["ci_high"] > 6.0  # wider than [min, max]
+    assert summarize([1.0, 2.0, 6.0], level=0.95, lower=0.0)["ci_low"] == 0.0  # clipped where every value lies
+    one = summarize([4.0], level=0.95)
+    assert math.isnan(one["ci_low"]) and math.isnan(one["ci_high"])  # one seed: no interval
+    gain = percent_gain([60.0, 60.0], [100.0, 100.0], lower_is_better=True, level=0.95, paired=True)
+    assert gain["gain_pct"] == pytest.approx(40.0) and gain["ci_low"] == gain["ci_high"] == pytest.approx(40.0)
+    reward_gain = percent_gain([-60.0, -70.0], [-100.0, -100.0], lower_is_better=False, level=0.95, paired=True)
+    assert reward_gain["gain_pct"] == pytest.approx(35.0)
+
+
+def test_t_interval_of_three_values_is_the_textbook_one():
+    """1, 2, 3: mean 2, s = 1, t_{0.975, 2} = 4.302653 (the table value): 2 -+ 4.302653 / sqrt(3)."""
+    from uavtrack_rl.figures.stats import t_interval
+
+    low, high = t_interval([1.0, 2.0, 3.0], 0.95)
+    assert low == pytest.approx(2 - 4.302653 / math.sqrt(3), abs=1e-6) == pytest.approx(-0.484138, abs=1e-6)
+    assert high == pytest.approx(4.484138, abs=1e-6)
+    assert t_interval([5.0, 5.0, 5.0], 0.95) == (5.0, 5.0)
+    import numpy as np
+    from scipy import stats
+
+    for values, level in (([41.2, 43.7, 42.0], 0.95), ([38.6, 56.7, 69.1, 40.0, 51.5], 0.9)):
+        expected = stats.t.interval(level, len(values) - 1, loc=np.mean(values), scale=stats.sem(values))
+        assert t_interval(values, level) == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_three_seed_t_interval_is_wider_than_the_seeds_range():
+    """With n = 3 the 95 % t half-width is 4.30 s / sqrt(3) = 2.48 s, and no value lies further than
+    (n - 1) s / sqrt(n) = 1.15 s from the mean: the interval always holds [min, max] strictly (where the
+    95 % percentile bootstrap of 3 values is [min, max] itself)."""
+    import numpy as np
+
+    from uavtrack_rl.figures.stats import t_interval
+
+    rng = np.random.default_rng(1)
+    for values in rng.lognormal(3.5, 0.4, size=(200, 3)):
+        low, high = t_interval(values, 0.95)
+        assert low < values.min() and high > values.max()
+
+
+def test_figure_csvs_name_their_interval_columns_and_method():
+    """Every committed figure CSV has the interval columns the figures draw and states the interval
+    method (setting row or column); the gains CSVs name Fieller's method per row."""
+    folder = ROOT / "docs" / "figures"
+    expected = {
+        "fig05_speed": ("ci_low", "ci_high", "median_ci_low", "median_ci_high", "values", "median_values"),
+        "fig12_learning_curves": ("ci_low", "ci_high", "values", "frames", "iterations"),
+        "table4_complexity": ("time_per_iteration_ci", "iterations_ci", "total_time_ci", "interval"),
+    }
+    for name, columns in expected.items():
+        rows = _rows(folder / f"{name}.csv")
+        assert set(columns) <= set(rows[0]), name
+        stated = {r["values"] for r in rows if r.get("kind") == "setting" and r["series"] == "interval"}
+        stated |= {r["interval"] for r in rows if "interval" in r}
+        assert stated == {"Student-t over the per-seed values"}, name
+    for path in folder.glob("*_gains.csv"):
+        rows = _rows(path)
+        assert {"gain_pct", "ci_low", "ci_high", "n_pairs", "interval"} <= set(rows[0]), path.name
+        assert {r["interval"] for r in rows} <= {"Fieller, paired by seed", "Fieller, unpaired"}, path.name
+
+
+def test_t_interval_covers_95_percent_with_three_seeds_and_the_percentile_bootstrap_75():
+    """With 3 normal seeds the t interval covers the true mean 95 % of the time; [min, max] of the seeds (the
+    95 % percentile bootstrap of 3 values) covers it 1 - 2 (1/2)^3 = 75 % of the time. 20,000 draws: the
+    binomial standard error is 0.15 % (95 %) and 0.3 % (75 %)."""
+    import numpy as np
+    from scipy.stats import t
+
+    from uavtrack_rl.figures.stats import t_interval
+
+    rng = np.random.default_rng(0)
+    draws = rng.normal(10.0, 3.0, size=(20_000, 3))
+    half = t.ppf(0.975, 2) * draws.std(axis=1, ddof=1) / math.sqrt(3)
+    centre = draws.mean(axis=1)
+    assert abs(np.mean(np.abs(centre - 10.0) <= half) - 0.95) < 0.006
+    assert abs(np.mean((draws.min(axis=1) <= 10.0) & (draws.max(axis=1) >= 10.0)) - 0.75) < 0.012
+    low, high = t_interval(draws[0], 0.95)  # the module's function is the same formula
+    assert (low, high) == pytest.approx((centre[0] - half[0], centre[0] + half[0]))
+
+
+def test_fieller_gain_interval_reduces_to_the_t_interval_when_the_baseline_has_no_spread():
+    """If every seed of the baseline gives 100, the gain 100 (1 - a/100) = 100 - a has the t interval of
+    100 - a_s: the paired Fieller interval must equal it; the unpaired one (min(n) - 1 degrees of freedom)
+    too. A baseline mean not significantly away from 0 makes the set unbounded."""
+    from uavtrack_rl.figures.stats import percent_gain, ratio_interval, t_interval
+
+    ours = [60.0, 70.0, 65.0, 80.0]
+    low, high = t_interval([100.0 - a for a in ours], 0.95)
+    for paired in (True, False):
+        g = percent_gain(ours, [100.0] * 4, lower_is_better=True, level=0.95, paired=paired)
+        assert (g["ci_low"], g["ci_high"]) == pytest.approx((low, high))
+    assert percent_gain(ours, [100.0] * 4, True, 0.95, paired=True)["interval"] == "Fieller, paired by seed"
+    assert ratio_interval([1.0, 2.0, 3.0], [-1.0, 0.5, 1.0], 0.95, paired=True) == (-math.inf, math.inf)
+
+
+def test_every_figure_redraws_from_its_committed_csv_with_the_same_numbers(tmp_path):
+    """docs/figures/NAME.csv holds the per-seed values: a redraw from it rewrites the same CSV, gains and
+    Table IV Markdown byte for byte (the statistics are recomputed, not copied), and draws the figure."""
+    from uavtrack_rl.figures import FIGURES, redraw_all
+
+    folder = ROOT / "docs" / "figures"
+    drawn, failed = redraw_all(folder, tmp_path, log=lambda message: None)
+    assert not failed and set(drawn) == set(FIGURES)
+    for path in tmp_path.glob("*.csv"):
+        assert path.read_text() == (folder / path.name).read_text(), path.name
+    assert (tmp_path / "table4_complexity.md").read_text() == (folder / "table4_complexity.md").read_text()
+    for name in FIGURES:
+        assert (tmp_path / f"{name}.png").stat().st_size > 0
+
+
+def test_a_csv_redraw_recomputes_the_interval_from_the_per_seed_values(tmp_path):
+    """A stale interval in a figure CSV is replaced by the t interval of the row's per-seed values, and the
+    gain by Fieller's interval paired by seed; a CSV of another figure gives a one-line error."""
+    from uavtrack_rl.figures import MultirunError, redraw_from_csv
+    from uavtrack_rl.figures.stats import percent_gain, t_interval
+
+    src = ROOT / "docs" / "figures" / "fig05_speed.csv"
+    rows = _rows(src)
+    for row in rows:
+        if row["kind"] == "method":
+            row["ci_low"], row["ci_high"] = "0.0", "1e9"
+    stale = tmp_path / "in" / "fig05_speed.csv"
+    stale.parent.mkdir()
+    with open(stale, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    redraw_from_csv("fig05_speed", stale, tmp_path / "out")
+    out = _rows(tmp_path / "out" / "fig05_speed.csv")
+    zd = next(r for r in out if r["series"] == "zdrl" and float(r["x"]) == 22.0)
+    values = [float(v) for v in zd["values"].split(";")]
+    assert (float(zd["ci_low"]), float(zd["ci_high"])) == pytest.approx(t_interval(values, 0.95))
+    vdn = next(r for r in out if r["series"] == "vdn" and float(r["x"]) == 22.0)
+    gain = next(r for r in _rows(tmp_path / "out" / "fig05_speed_gains.csv") if r["over"] == "vdn"
+                and float(r["x"]) == 22.0)
+    expected = percent_gain(values, [float(v) for v in vdn["values"].split(";")], True, 0.95, paired=True)
+    assert (float(gain["ci_low"]), float(gain["ci_high"])) == pytest.approx((expected["ci_low"], expected["ci_high"]))
+    assert gain["interval"] == "Fieller, paired by seed" and gain["n_pairs"] == "3"
+    with pytest.raises(MultirunError, match="has no column"):
+        redraw_from_csv("table4_complexity", src, tmp_path / "out")
+
+
+def test_the_figure_command_redraws_from_a_csv(tmp_path, capsys):
+    from uavtrack_rl.figures.__main__ import main
+
+    src = ROOT / "docs" / "figures" / "fig10_channel.csv"
+    assert main(["fig10_channel", "--from-csv", str(src), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "fig10_channel.png").stat().st_size > 0
+    assert main(["fig10_channel", "--out", str(tmp_path)]) == 2  # neither a multirun nor a CSV
+    assert "either MULTIRUN_DIR or --from-csv" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------ resume of a requeued job

@@ -3,13 +3,16 @@
 One function per figure (:mod:`uavtrack_rl.figures.paper`), reading the ``results.json`` of one
 multirun folder (:mod:`uavtrack_rl.figures.runs`) and aggregating over seeds
 (:mod:`uavtrack_rl.figures.stats`). ``python -m uavtrack_rl.figures all ROOT --out DIR`` draws every
-experiment found under ROOT.
+experiment found under ROOT. Every figure can also be redrawn from the CSV it wrote, which holds the
+per-seed values: ``python -m uavtrack_rl.figures NAME --from-csv DIR/NAME.csv --out DIR``, or
+``all --from-csv DIR``.
 """
 
-from uavtrack_rl.figures.paper import FIGURES
+from uavtrack_rl.figures.paper import FIGURES, redraw_from_csv
 from uavtrack_rl.figures.runs import MultirunError, Run, find_multiruns, load_multirun
 
-__all__ = ["FIGURES", "MultirunError", "Run", "draw", "draw_all", "find_multiruns", "load_multirun"]
+__all__ = ["FIGURES", "MultirunError", "Run", "draw", "draw_all", "find_multiruns", "load_multirun",
+           "redraw_all", "redraw_from_csv"]
 
 
 def draw(name: str, multirun_dir, out) -> list:
@@ -49,6 +52,27 @@ def draw_all(root, out, log=print) -> tuple[dict, dict]:
             log(f"{name}: drawn from {source} (the same runs)")
         try:
             drawn[name] = draw(name, source, out)
+            log(f"{name}: wrote {', '.join(p.name for p in drawn[name])}")
+        except MultirunError as err:
+            failed[name] = str(err)
+            log(str(err))
+    return drawn, failed
+
+
+def redraw_all(folder, out, log=print) -> tuple[dict, dict]:
+    """Redraw every figure whose CSV (``NAME.csv``) is in ``folder`` (:func:`redraw_from_csv`).
+    Returns ``({name: paths}, {name: message})`` for the figures drawn and those that were not."""
+    from pathlib import Path
+
+    drawn, failed = {}, {}
+    for name in FIGURES:
+        path = Path(folder) / f"{name}.csv"
+        if not path.is_file():
+            failed[name] = f"{name}: no {path}"
+            log(failed[name])
+            continue
+        try:
+            drawn[name] = redraw_from_csv(name, path, out)
             log(f"{name}: wrote {', '.join(p.name for p in drawn[name])}")
         except MultirunError as err:
             failed[name] = str(err)
