@@ -945,7 +945,7 @@ def read_table4_csv(path: Path) -> list[dict]:
     for r in _read_csv(path):
         raw.append({"method": r["method"], "seeds": _ints(r["seeds"]),
                     "time_per_iteration_values": _floats(r["time_per_iteration_values"]),
-                    "iterations_values": _floats(r["iterations_values"]),
+                    "iterations_values": [_number(v) for v in r["iterations_values"].split(";")],
                     "iterations_total": float(r["iterations_total"]), "preset": r.get("preset", ""),
                     "converge_tolerance": float(r["converge_tolerance"]),
                     "converge_window_evals": int(r["converge_window_evals"])})
