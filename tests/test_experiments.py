@@ -97,7 +97,7 @@ def test_every_experiment_composes_under_every_preset(name, preset):
     x = root.experiment
     methods = {"fig09_quantiles": 1, "fig10_channel": 2, "fig12_learning_curves": 6,
                "table4_complexity": 6}.get(name, 3)
-    seeds = 5 if name in ("fig12_learning_curves", "table4_complexity") else 3  # EXPERIMENTS.md
+    seeds = 5 if name in ("fig12_learning_curves", "table4_complexity") else 3  # docs/experiments.md, Seeds and intervals
     values = len(x.values) if x.swept_key and root.sweep_mode == "retrain" else 1
     grid = {"fig04_trajectories": 4, "fig09_quantiles": 2 * 5 * 2, "fig10_channel": 3}.get(name, 1)
     assert len(jobs) == methods * seeds * values * grid
@@ -573,3 +573,23 @@ def test_reproduce_paper_notebook_executes(smoke_root, tmp_path):
     _execute(ROOT / "notebooks" / "reproduce_paper.ipynb", tmp_path,
              {"UAVTRACK_RESULTS": str(smoke_root), "UAVTRACK_FIGURES": str(out)})
     assert {p.stem for p in out.glob("*.png")} == set(EXPERIMENTS)
+
+
+def test_reproduction_report_tables_are_the_csvs_numbers(tmp_path):
+    """REPRODUCTION.md's generated tables equal what scripts/reproduction_table.py makes from the
+    committed figure CSVs (its numbers are the CSVs'), and at the quick budget no verdict says "not
+    reproduced": a miss reads "not reached at the quick budget"."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduction_table", ROOT / "scripts" / "reproduction_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    report = tmp_path / "REPRODUCTION.md"
+    shutil.copy(ROOT / "REPRODUCTION.md", report)
+    folder = tmp_path / "figures"
+    shutil.copytree(ROOT / "docs" / "figures", folder)  # the script also writes table4_ratios.csv there
+    module.write(report, folder)
+    text = (ROOT / "REPRODUCTION.md").read_text()
+    assert report.read_text() == text
+    assert "not reproduced" not in text and "not reached at the quick budget" in text
+    assert "bootstrap interval" not in text and "Student-t" in text and "Fieller" in text

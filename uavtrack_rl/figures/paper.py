@@ -604,8 +604,9 @@ def draw_fig04(slots: list[dict[str, Any]], summary: list[dict[str, Any]], level
         ax.grid(alpha=0.3, which="both")
         ax.set_title(f"({chr(97 + len(trajectories) * len(methods) + i)}) {traj.replace('_', '-')}: "
                      "error per slot of the episodes at left", fontsize=7.5)
-        stats = "\n".join(f"{SHORT_NAME.get(r['series'], r['series'])} {r['mean']:.1f} [{r['ci_low']:.1f}, "
-                           f"{r['ci_high']:.1f}] m" for r in summary if r["panel"] == traj)
+        stats = "\n".join(f"{SHORT_NAME.get(r['series'], r['series'])} {r['mean']:.1f}" +
+                           ("" if math.isnan(r["ci_low"]) else f" [{r['ci_low']:.1f}, {r['ci_high']:.1f}]") + " m"
+                           for r in summary if r["panel"] == traj)
         ax.text(1.03, 0.5, f"every scenario,\nmean over seeds:\n{stats}", transform=ax.transAxes, fontsize=6.5,
                 va="center", ha="left", color="0.2")
         if i == 0:
@@ -972,9 +973,10 @@ def draw_table4(rows: list[dict], level: float):
         means = np.array([scale * r[key] for r in rows])
         err = np.array([[means[i] - scale * r[ci][0] for i, r in enumerate(rows)],
                         [scale * r[ci][1] - means[i] for i, r in enumerate(rows)]])
+        err = np.nan_to_num(err, nan=0.0)  # one seed: no interval, no bar
         ax.bar(pos, means, yerr=err, color=colours, capsize=4, width=0.62, alpha=0.9,
                error_kw={"elinewidth": 1.2})
-        top = float(np.max(means + err[1]))
+        top = float(np.max(means + err[1])) or 1.0
         if key == "iterations_to_converge":
             for i, r in enumerate(rows):
                 ax.hlines(r["iterations_total"], i - 0.42, i + 0.42, colors="k", linestyles="--", lw=1.3)
@@ -1032,14 +1034,17 @@ def _table4_output(name: str, raw: list[dict], level: float, out: Path) -> list[
           "over seeds; iterations clipped to the budget])", "",
           "| method | seeds | time per iteration (ms) | iterations to converge | total time to converge (s) | "
           "paper: ms / iterations / s |", "|---|---|---|---|---|---|"]
+    def ci(pair, scale: float, fmt: str) -> str:
+        return "" if any(math.isnan(v) for v in pair) else f" [{scale * pair[0]:{fmt}}, {scale * pair[1]:{fmt}}]"
+
     for r in rows:
         p = ("-" if r["paper_time_per_iteration_s"] is None else
              f"{1e3 * r['paper_time_per_iteration_s']:.1f} / {r['paper_iterations']:,} / {r['paper_total_time_s']:.1f}")
-        md.append(f"| {_method_label(r['method'])} | {r['n']} | {1e3 * r['time_per_iteration_s']:.2f} "
-                  f"[{1e3 * r['time_per_iteration_ci'][0]:.2f}, {1e3 * r['time_per_iteration_ci'][1]:.2f}] | "
-                  f"{r['iterations_to_converge']:,.0f} [{r['iterations_ci'][0]:,.0f}, {r['iterations_ci'][1]:,.0f}]"
-                  f" of {r['iterations_total']:,.0f} | {r['total_time_to_converge_s']:.2f} "
-                  f"[{r['total_time_ci'][0]:.2f}, {r['total_time_ci'][1]:.2f}] | {p} |")
+        md.append(f"| {_method_label(r['method'])} | {r['n']} | {1e3 * r['time_per_iteration_s']:.2f}"
+                  f"{ci(r['time_per_iteration_ci'], 1e3, '.2f')} | "
+                  f"{r['iterations_to_converge']:,.0f}{ci(r['iterations_ci'], 1.0, ',.0f')}"
+                  f" of {r['iterations_total']:,.0f} | {r['total_time_to_converge_s']:.2f}"
+                  f"{ci(r['total_time_ci'], 1.0, '.2f')} | {p} |")
     (out / f"{name}.md").write_text("\n".join(md) + "\n")
     paths.append(out / f"{name}.md")
     return paths + _save(draw_table4(rows, level), out, name)
