@@ -1,4 +1,4 @@
-"""Positioning error against the physical limit, per BS estimator and policy (issue 11).
+"""Positioning error against the physical limit, per BS estimator and policy (docs/model.md §6.5).
 
 Run: ``python benchmarks/localization_diagnostic.py [--env s_curve] [--envs 512]
 [--policies random pursuit] [--estimators tswls tswls_gn3 ml tracking] [--cost-envs 4096]
@@ -43,7 +43,7 @@ ESTIMATORS = {
     "tracking": ["localization=tracking"],
 }
 POLICIES = {"random": RandomPolicy, "pursuit": PursuitPolicy}
-try:  # the CRLB planner reference, where this checkout has it (ALGORITHMS.md 5)
+try:  # the CRLB planner reference, where this checkout has it (docs/methods.md §5)
     from uavtrack_rl.algorithms import PlannerPolicy
 
     POLICIES["planner"] = PlannerPolicy

@@ -1,4 +1,4 @@
-"""What a trained value-based policy has learned: greedy-action diversity and ReLU activity (issue 8).
+"""What a trained value-based policy has learned: greedy-action diversity and ReLU activity (docs/results.md).
 
 Loads ``RUN_DIR/checkpoint.pt`` (``weights_only``), rolls the greedy policy out on the run's own
 evaluation scenarios (``train.eval_episodes`` x V slots, ``train.eval_seed``) and prints, per UAV:

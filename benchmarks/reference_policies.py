@@ -1,4 +1,4 @@
-"""Reference policies (ALGORITHMS.md 5): what they reach and what one slot of each costs.
+"""Reference policies (docs/methods.md §5): what they reach and what one slot of each costs.
 
 Run: ``python benchmarks/reference_policies.py [--threads 1] [--episodes 128 256] [--cost-envs 256]``.
 

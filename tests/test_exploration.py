@@ -1,4 +1,4 @@
-"""MaskedEGreedyModule and masked_uniform_sample (issue 10): the random branch is exactly uniform
+"""MaskedEGreedyModule and masked_uniform_sample: the random branch is exactly uniform
 over the allowed actions and never masked; everything else behaves as TorchRL's EGreedyModule."""
 
 from __future__ import annotations

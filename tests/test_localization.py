@@ -1,4 +1,4 @@
-"""Tests of `uavtrack_rl.localization` (SPEC 6): TSWLS reaches the CRLB, the CRLB is the Fisher
+"""Tests of `uavtrack_rl.localization` (docs/model.md §6): TSWLS reaches the CRLB, the CRLB is the Fisher
 bound of the range-sum model, the paper's Lemma 2 number, and failure handling never leaks NaN."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from uavtrack_rl.localization import (
 )
 
 F64 = torch.float64
-NOISE_REL = 1.0e-4  # sigma / r of the Monte-Carlo test (SPEC 6.1: efficient once <= 3e-4)
+NOISE_REL = 1.0e-4  # sigma / r of the Monte-Carlo test (docs/model.md §6.1: efficient once <= 3e-4)
 RANGE_M = (100.0, 1000.0)
 MIN_SEPARATION_M = 100.0  # L_min
 MIN_THICKNESS = 0.2  # smallest / largest singular value of the centred 5-UAV constellation
@@ -99,7 +99,7 @@ def monte_carlo():
     return _monte_carlo(num_geometries=128, draws=2000, seed=0)
 
 
-# --- 1. TSWLS reaches the CRLB (SPEC 6.1 reference behaviour) ---------------------------------
+# --- 1. TSWLS reaches the CRLB (docs/model.md §6.1 reference behaviour) ---------------------------------
 
 
 def test_tswls_reaches_crlb_and_stage1_does_not(monte_carlo):
@@ -109,7 +109,7 @@ def test_tswls_reaches_crlb_and_stage1_does_not(monte_carlo):
     median, p90 = ratio.median().item(), ratio.quantile(0.9).item()
     assert 0.97 <= median <= 1.03, f"RMSE/CRLB median {median:.4f}"
     assert p90 <= 1.05, f"RMSE/CRLB 90th percentile {p90:.4f}"
-    # stage 1 alone ignores d_0 = ||s'||: measurably above the bound (SPEC: 1.03x to 8.5x)
+    # stage 1 alone ignores d_0 = ||s'||: measurably above the bound (docs/model.md §6.1: 1.03x to 8.5x)
     assert ratio1.median().item() >= 1.2, ratio1.median().item()
     assert ratio1.quantile(0.9).item() >= 2.0, ratio1.quantile(0.9).item()
     assert (ratio1 >= ratio - 0.02).all()  # never clearly better than TSWLS on any geometry
@@ -143,7 +143,7 @@ def test_stage2_false_returns_stage1(monte_carlo):
     torch.testing.assert_close(only1.position, both.stage1)
 
 
-# --- 2. CRLB = Fisher bound of the range-sum model (SPEC 6.2) ------------------------------------
+# --- 2. CRLB = Fisher bound of the range-sum model (docs/model.md §6.2) ------------------------------------
 
 
 def test_crlb_matches_finite_difference_fisher():
@@ -174,7 +174,7 @@ def test_crlb_float32_input():
     torch.testing.assert_close(got.double(), ref, rtol=1e-5, atol=0)
 
 
-# --- 3. The paper's theory numbers (SPEC 6.3) -----------------------------------------------------
+# --- 3. The paper's theory numbers (docs/model.md §6.3) -----------------------------------------------------
 
 
 def test_lemma2_bound_is_paper_value():
@@ -225,7 +225,7 @@ def test_theorem2_degenerate_geometry_is_capped():
     assert theorem2_error(1e-5, 100.0, 100.0, flat).item() == DEFAULT_MAX_RMSE_M
 
 
-# --- 4. Degenerate geometry never leaks NaN (SPEC 6.4) -------------------------------------
+# --- 4. Degenerate geometry never leaks NaN (docs/model.md §6.4) -------------------------------------
 
 
 def _degenerate_batch():

@@ -1,4 +1,4 @@
-"""Tests of the robust per-slot estimator and the tracking filter (SPEC 6.5, issue 11): the ML
+"""Tests of the robust per-slot estimator and the tracking filter (docs/model.md §6.5): the ML
 estimate coincides with TSWLS as the noise vanishes, beats it in the paper's noise, never leaks NaN;
 the filter goes below the per-slot CRLB, survives missed reports, and its posterior CRLB is the
 textbook recursion; the ``localization`` config group selects each estimator in the env."""
@@ -37,7 +37,7 @@ from uavtrack_rl.localization.robust import levenberg_marquardt, receiver_frame
 from uavtrack_rl.training.evaluation import evaluate
 
 F64 = torch.float64
-K_REF = 1.547e-5  # the paper's noise: sigma_m^2 = k (d_0 + d_m)^2 at full power (SPEC 5)
+K_REF = 1.547e-5  # the paper's noise: sigma_m^2 = k (d_0 + d_m)^2 at full power (docs/model.md §5)
 DROPPED_SCALE = 1.0e12  # the env's variance factor of a report that missed the deadline
 
 
@@ -102,7 +102,7 @@ def test_ml_degenerate_geometry_is_flagged_and_finite(dtype, with_previous):
 
 
 def _paper_batch(num: int = 4096, seed: int = 0):
-    """SPEC 4 starts (UAVs uniform in a 1 km ball around the target, L_min, planarity rule) with
+    """docs/model.md §4 starts (UAVs uniform in a 1 km ball around the target, L_min, planarity rule) with
     one draw of the paper's ranging noise at full power; float64."""
     gen = torch.Generator().manual_seed(seed)
     target = torch.tensor([500.0, 500.0, 100.0], dtype=F64).expand(num, 3)
@@ -350,8 +350,8 @@ def test_bad_localization_config_names_key(override, key):
     assert key in str(err.value) and "must" in str(err.value)
 
 
-def test_issue11_bars_pursuit_s_curve():
-    """Issue 11's bars, pursuit on s_curve, 512 scenarios x 30 slots (evaluation seed 12345):
+def test_estimator_bars_pursuit_s_curve():
+    """The estimators' bars, pursuit on s_curve, 512 scenarios x 30 slots (evaluation seed 12345):
     mean error <= 1.15 x the mean per-slot CRLB with ``ml`` (measured 0.96) and <= 0.8 x with
     ``tracking`` (measured 0.70); TSWLS is at 1.95x."""
     ratios = {}

@@ -1,4 +1,4 @@
-"""MAPPO / IPPO (ALGORITHMS.md 2): masked sampling, GAE at a time limit vs a termination, the
+"""MAPPO / IPPO (docs/methods.md §2): masked sampling, GAE at a time limit vs a termination, the
 log-probabilities ClipPPOLoss uses, and the centralised-critic flag."""
 
 from __future__ import annotations

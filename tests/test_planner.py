@@ -1,4 +1,4 @@
-"""The CRLB planner reference (ALGORITHMS.md 5) and the diagnostic reward modes (env.reward.mode)."""
+"""The CRLB planner reference (docs/methods.md §5) and the diagnostic reward modes (env.reward.mode)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""QTRAN-base (ALGORITHMS.md 2): the three loss terms, where their gradients go, masked maxima.
+"""QTRAN-base (docs/methods.md §2): the three loss terms, where their gradients go, masked maxima.
 
 Each test checks a fact: the terms against hand-computed values on a 2-agent, 3-action example,
 the gradient routing that QTRAN's detached ``Q_jt`` prescribes, that no masked action ever wins a

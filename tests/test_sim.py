@@ -1,4 +1,4 @@
-"""Facts about the pure physics in ``uavtrack_rl.sim`` (SPEC 2-8, paper eqs. 1-12)."""
+"""Facts about the pure physics in ``uavtrack_rl.sim`` (docs/model.md §2-§8, paper eqs. 1-12)."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def _step_lengths(path: torch.Tensor) -> torch.Tensor:
     return torch.linalg.vector_norm(path[:, 1:] - path[:, :-1], dim=-1)
 
 
-# ------------------------------------------------------------------ trajectories (SPEC 3)
+# ------------------------------------------------------------------ trajectories (docs/model.md §3)
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_line_runs_from_paper_start_to_paper_end_in_30_slots(dtype):
     path = line_trajectory(4, 30, dtype=dtype)
@@ -141,7 +141,7 @@ def test_make_trajectory_rejects_unknown_names_and_parameters():
         make_trajectory("line", 2, 30, max_turn_deg=10.0)
 
 
-# ------------------------------------------------------------------ kinematics (eq. 1, SPEC 2)
+# ------------------------------------------------------------------ kinematics (eq. 1, docs/model.md §2)
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_uav_moves_exactly_v_dt_per_slot(dtype):
     gen = _gen(2)
@@ -199,7 +199,7 @@ def test_altitude_floor_clips_and_flags():
     assert float(new_pos[0, 2, 2]) == pytest.approx(50.0 - 10.0 * math.sin(math.radians(15.0)))
 
 
-# ------------------------------------------------------------------ BS link (eqs. 7-12, SPEC 7)
+# ------------------------------------------------------------------ BS link (eqs. 7-12, docs/model.md §7)
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_los_probability_matches_the_paper_constants(dtype):
     p = los_probability(torch.tensor([30.0, 45.0, 90.0], dtype=dtype))
@@ -275,7 +275,7 @@ def test_bs_link_float32():
     assert bool(torch.isfinite(link.delay_s).all())
 
 
-# ------------------------------------------------------------------ ranging (eqs. 2-6, SPEC 5)
+# ------------------------------------------------------------------ ranging (eqs. 2-6, docs/model.md §5)
 def test_toa_constant():
     assert toa_constant_m2(1e6) == pytest.approx(13678, abs=1.0)
     assert toa_constant_m2(1e6) == pytest.approx(1.5 * 3e8**2 / (math.pi**2 * 1e12))
@@ -343,7 +343,7 @@ def test_transmit_energy_uses_the_slowest_passive(dtype):
     assert float(tiny[0]) == pytest.approx(math.log(2) / 1e-9, rel=1e-4)
 
 
-# ------------------------------------------------------------------ flight energy (SPEC 8)
+# ------------------------------------------------------------------ flight energy (docs/model.md §8)
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_flight_power_matches_the_zeng_numbers(dtype):
     speed = torch.linspace(0.0, 30.0, 30_001, dtype=dtype)

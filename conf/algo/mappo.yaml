@@ -1,4 +1,4 @@
-# MAPPO (ALGORITHMS.md 2): TorchRL's multi-agent PPO pieces. Masked per-UAV actor (separate weights),
+# MAPPO (docs/methods.md §2): TorchRL's multi-agent PPO pieces. Masked per-UAV actor (separate weights),
 # centralised critic, GAE, ClipPPOLoss; trained by the on-policy loop on the same env and protocol.
 name: mappo
 centralized_critic: true

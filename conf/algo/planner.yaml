@@ -1,4 +1,4 @@
-# Scripted reference (no training), ALGORITHMS.md 5 [D]: one-step CRLB-greedy model-predictive control.
+# Scripted reference (no training), docs/methods.md §5 [D]: one-step CRLB-greedy model-predictive control.
 # Each slot the UAVs in turn pick the move minimising the CRLB at the BS's last estimate plus the
 # reward's violation penalty (coordinate descent), the active UAV at full power.
 name: planner

@@ -1,5 +1,5 @@
 # @package _global_
-# Table IV: time per iteration, iterations to converge (EXPERIMENTS.md rule: experiment.converge_*),
+# Table IV: time per iteration, iterations to converge (docs/experiments.md rule: experiment.converge_*),
 # total time to converge; S-curve, the six methods, five seeds (the same runs as Fig. 12).
 defaults:
   - override /env: s_curve

@@ -1,5 +1,5 @@
 # @package env.localization
-# Robust per-slot maximum likelihood (SPEC 6.5, uavtrack_rl/localization/robust.py): Levenberg-
+# Robust per-slot maximum likelihood (docs/model.md §6.5, uavtrack_rl/localization/robust.py): Levenberg-
 # Marquardt from the TSWLS estimate and from the previous estimate, a chi-square residual gate,
 # and a choice between the candidates by residual plus a motion term.
 name: ml

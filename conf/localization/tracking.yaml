@@ -1,5 +1,5 @@
 # @package env.localization
-# Tracking filter at the BS (SPEC 6.5, uavtrack_rl/localization/tracking.py): an iterated EKF with a
+# Tracking filter at the BS (docs/model.md §6.5, uavtrack_rl/localization/tracking.py): an iterated EKF with a
 # constant-velocity model fed by the range sums, gated, restarted from the robust per-slot estimate
 # when the track is lost. Its yardstick, the posterior CRLB, is logged as pcrlb_m.
 name: tracking

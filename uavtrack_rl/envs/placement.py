@@ -1,4 +1,4 @@
-"""Episode-start placement of the controlled UAVs (SPEC 4), batched rejection sampling."""
+"""Episode-start placement of the controlled UAVs (docs/model.md §4), batched rejection sampling."""
 
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ def _draw_offsets(n: int, a: int, target_z: Tensor, *, mode: str, radius_m: floa
 def sample_start(target_start: Tensor, n_uavs: int, *, mode: str, radius_m: float, distance_m: float,
                  l_min_m: float, z_min_m: float, min_planarity: float, max_tries: int,
                  generator: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
-    """Draw the controlled UAVs' start positions and headings (SPEC 4).
+    """Draw the controlled UAVs' start positions and headings (docs/model.md §4).
 
     ``mode="ball"``: uniform in a ball of ``radius_m`` around the target; ``mode="distance"``: exactly
     ``distance_m`` from the target in uniform directions. Starts are redrawn (whole scenario) while any

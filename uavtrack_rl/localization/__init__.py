@@ -1,13 +1,13 @@
-"""Target localisation at the BS (SPEC 6).
+"""Target localisation at the BS (docs/model.md §6).
 
 * `tswls`: two-stage weighted least squares from bistatic range sums, with failure detection and
-  fallback (SPEC 6.1, 6.4); the paper's estimator and the default (``localization=tswls``);
+  fallback (docs/model.md §6.1, §6.4); the paper's estimator and the default (``localization=tswls``);
 * `ml_localize`: robust per-slot maximum likelihood (Levenberg-Marquardt from several candidates,
-  residual gate, motion-aware choice; SPEC 6.5, ``localization=ml``);
+  residual gate, motion-aware choice; docs/model.md §6.5, ``localization=ml``);
 * `track_step`, `init_track`: a constant-velocity iterated EKF fed by the range sums
   (``localization=tracking``), with its yardstick `pcrlb_init` / `pcrlb_step` (posterior CRLB);
-* `crlb_rmse`, `fisher_information`, `range_sum_jacobian`: the Cramer-Rao bound (SPEC 6.2);
-* `theorem2_error`, `lemma2_bound`: the paper's section IV results (SPEC 6.3).
+* `crlb_rmse`, `fisher_information`, `range_sum_jacobian`: the Cramer-Rao bound (docs/model.md §6.2);
+* `theorem2_error`, `lemma2_bound`: the paper's section IV results (docs/model.md §6.3).
 """
 
 from .crlb import DEFAULT_MAX_RMSE_M, crlb_rmse, fisher_information, range_sum_jacobian

@@ -9,7 +9,7 @@ formulas lose to gathers and broadcasts over large temporaries. The cheapest rou
 solve is a few dozen elementwise kernels (about 4 us each), fused with ``addcmul`` where possible.
 
 The formulas are exact for non-singular systems; singular or non-finite systems give zero
-determinants or non-finite outputs, which the callers detect and flag (SPEC 6.4).
+determinants or non-finite outputs, which the callers detect and flag (docs/model.md §6.4).
 """
 
 from __future__ import annotations

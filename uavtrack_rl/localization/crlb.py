@@ -1,9 +1,9 @@
-"""Cramer-Rao bound of bistatic range-sum localisation (SPEC 6.2), batched and always finite.
+"""Cramer-Rao bound of bistatic range-sum localisation (docs/model.md §6.2), batched and always finite.
 
 Range-sum model (eq. 2): ``r_m(s) = ||s - u_0|| + ||s - u_m||``, independent Gaussian noise with
 variance ``sigma_m^2``. Its Jacobian rows are
 ``g_m = (s - u_0)/||s - u_0|| + (s - u_m)/||s - u_m||`` (the matrix ``M`` of the paper's
-eq. (m3)), the Fisher information is
+eq. (29)), the Fisher information is
 ``J = sum_m g_m g_m^T / sigma_m^2`` and every unbiased estimator has
 ``RMSE >= sqrt(trace(J^-1))``.
 """
@@ -36,7 +36,7 @@ DEFAULT_MAX_RMSE_M: float = 1.0e6
 
 
 def range_sum_jacobian(target: Tensor, transmitter: Tensor, receivers: Tensor) -> Tensor:
-    """Jacobian ``d r / d s`` of the range sums w.r.t. the target position (eq. (m3), SPEC 6.2).
+    """Jacobian ``d r / d s`` of the range sums w.r.t. the target position (eq. (29), docs/model.md §6.2).
 
     Args:
         target: ``(E, 3)`` m, the target ``s``.
@@ -57,7 +57,7 @@ def range_sum_jacobian(target: Tensor, transmitter: Tensor, receivers: Tensor) -
 def fisher_information(
     target: Tensor, transmitter: Tensor, receivers: Tensor, range_variances: Tensor
 ) -> Tensor:
-    """Fisher information of the target position, ``J = sum_m g_m g_m^T / sigma_m^2`` (SPEC 6.2).
+    """Fisher information of the target position, ``J = sum_m g_m g_m^T / sigma_m^2`` (docs/model.md §6.2).
 
     Args:
         target: ``(E, 3)`` m. transmitter: ``(E, 3)`` m. receivers: ``(E, M, 3)`` m.
@@ -80,7 +80,7 @@ def crlb_rmse(
     max_rmse_m: float = DEFAULT_MAX_RMSE_M,
     compute_dtype: torch.dtype | None = torch.float64,
 ) -> Tensor:
-    """Root of the CRLB on the 3D position error, ``sqrt(trace(J^-1))`` (SPEC 6.2).
+    """Root of the CRLB on the 3D position error, ``sqrt(trace(J^-1))`` (docs/model.md §6.2).
 
     Args:
         target: ``(E, 3)`` m, the true target position ``s``.
@@ -123,7 +123,7 @@ def unit_rows(to: Tensor) -> Tensor:
 
 
 def jacobian_rows(unit_tx: Tensor | list[Tensor], to_rx: list[Tensor]) -> list[Tensor]:
-    """The rows ``g_m = unit_tx + to_rx / ||to_rx||`` (SPEC 6.2) per coordinate, from the three
+    """The rows ``g_m = unit_tx + to_rx / ||to_rx||`` (docs/model.md §6.2) per coordinate, from the three
     coordinates of ``unit_tx`` and of ``to_rx = s - u_m``; the shapes broadcast (``(M, E)`` in
     :func:`crlb_rmse`; the CRLB planner's per-scenario and per-candidate parts)."""
     inv_dm = torch.addcmul(torch.addcmul(to_rx[0] * to_rx[0], to_rx[1], to_rx[1]),

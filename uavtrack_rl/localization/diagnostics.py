@@ -1,9 +1,9 @@
-"""Where the positioning error comes from: a per-slot diagnostic of a BS estimator (issue 11).
+"""Where the positioning error comes from: a per-slot diagnostic of a BS estimator (docs/model.md §6.5).
 
 `localization_report` takes the slots of an evaluation (what the BS received, what it estimated,
 and, for the diagnosis only, the truth) and reports
 
-* the error against the per-slot CRLB (SPEC 6.2): mean, median, mean CRLB, quantiles of
+* the error against the per-slot CRLB (docs/model.md §6.2): mean, median, mean CRLB, quantiles of
   ``error / CRLB``;
 * the *outliers*, slots with ``error > outlier_factor x CRLB``: their share of the slots and of
   the summed error; the same for the *flagged* slots (``localization_failed``);
@@ -34,7 +34,7 @@ from .robust import fisher_at, levenberg_marquardt, receiver_frame
 
 __all__ = ["DEFAULT_OUTLIER_FACTOR", "SlotRecord", "fallback_age", "localization_report"]
 
-#: A slot is an outlier when its error exceeds this multiple of its CRLB (issue 11's yardstick).
+#: A slot is an outlier when its error exceeds this multiple of its CRLB (docs/model.md §6.5).
 DEFAULT_OUTLIER_FACTOR: float = 5.0
 #: Bin edges of the TSWLS stage-1 condition estimate (``cond_max`` = 1e3 is TSWLS's failure rule).
 DEFAULT_COND_EDGES: tuple[float, ...] = (30.0, 100.0, DEFAULT_COND_MAX)

@@ -1,16 +1,16 @@
-"""Two-stage weighted least squares (TSWLS) localisation of the target at the BS (SPEC 6.1, 6.4).
+"""Two-stage weighted least squares (TSWLS) localisation of the target at the BS (docs/model.md §6.1, §6.4).
 
 One active UAV ``u_0`` transmits, ``M >= 4`` passive UAVs ``u_m`` measure the bistatic range sums
 ``r_hat_m = ||u_0 - s|| + ||s - u_m|| + n_m`` (eq. 2), ``n_m ~ N(0, sigma_m^2)``. The BS estimates
 the target ``s`` in closed form:
 
-* stage 1 (SPEC 6.1): in the transmitter-centred frame ``s' = s - u_0``, ``u'_m = u_m - u_0``,
+* stage 1 (docs/model.md §6.1): in the transmitter-centred frame ``s' = s - u_0``, ``u'_m = u_m - u_0``,
   unknown ``theta1 = [s'; d_0]``, squaring ``||s' - u'_m|| = r_hat_m - d_0`` gives the linear rows
   ``[-2 u'_m^T, 2 r_hat_m] theta1 = r_hat_m^2 - ||u'_m||^2`` with equation error ``2 d_m n_m``,
   hence ``W1 = diag(1 / (4 d_m^2 sigma_m^2))``; ``d_m = r_hat_m / 2`` first, then re-estimated from
   the stage-1 solution (the solve is repeated for ``M > 4``; for ``M = 4`` the system is square
   and ``W1`` does not move ``theta1``) and ``cov1 = (G1^T W1 G1)^-1`` is recomputed with it;
-* stage 2 (SPEC 6.1, linearised correction): ``Delta = s' - s'_1`` from the rows ``0 = Delta`` and
+* stage 2 (docs/model.md §6.1, linearised correction): ``Delta = s' - s'_1`` from the rows ``0 = Delta`` and
   ``d_1^2 - ||s'_1||^2 = 2 s'_1^T Delta`` with ``W2 = (B2 cov1 B2)^-1``,
   ``B2 = diag(1, 1, 1, 2 d_1)``;
 * optionally ``refine_steps`` Gauss-Newton steps on the weighted range residuals.
@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 #: Default bound on the stage-1 condition estimate (see `tswls`, ``cond_max``). Measured on 4000
-#: random starts of SPEC section 4 (UAVs uniform in a 1 km ball, L_min = 100 m) at the default
+#: random starts of docs/model.md §4 (UAVs uniform in a 1 km ball, L_min = 100 m) at the default
 #: noise (``k = 1.547e-5``): cond < 100 for 90 % of them, > 1e3 for 1 %, where TSWLS errors have
 #: a median of ~500 m against a CRLB of ~20 m. UAVs within +-10 m (+-1 m) of a common plane at a
 #: 1 km scale give cond ~1e3 (~1e4); exactly coplanar or coincident UAVs give >= 1e7 or inf.
@@ -71,7 +71,7 @@ class TSWLSResult(NamedTuple):
         position: ``(E, 3)`` m, the estimate of the target position (world frame): TSWLS (plus
             refinement) where ``failed`` is False, the fallback (or the regularised solve) where
             it is True.
-        failed: ``(E,)`` bool, the per-scenario ``localization_failed`` flag of SPEC 6.4.
+        failed: ``(E,)`` bool, the per-scenario ``localization_failed`` flag of docs/model.md §6.4.
         stage1: ``(E, 3)`` m, the stage-1 estimate ``u_0 + s'_1`` (diagnostics, e.g. to show that
             stage 1 alone does not reach the CRLB); replaced by ``position`` where non-finite.
         cond: ``(E,)`` dimensionless, the stage-1 condition estimate compared with ``cond_max``
@@ -85,7 +85,7 @@ class TSWLSResult(NamedTuple):
 
 
 class _Columns(NamedTuple):
-    """Per-receiver quantities in the transmitter frame, each ``(M, E)`` (SPEC 6.1)."""
+    """Per-receiver quantities in the transmitter frame, each ``(M, E)`` (docs/model.md §6.1)."""
 
     p: tuple[Tensor, Tensor, Tensor]  # m, the coordinates of u'_m = u_m - u_0
     neg_r: Tensor  # m, -r_hat_m
@@ -94,7 +94,7 @@ class _Columns(NamedTuple):
 
 
 class _Stage1System(NamedTuple):
-    """Stage-1 normal equations ``F1 theta1 = b1`` in blocks, entries ``(E,)`` (SPEC 6.1)."""
+    """Stage-1 normal equations ``F1 theta1 = b1`` in blocks, entries ``(E,)`` (docs/model.md §6.1)."""
 
     block: Sym3  # F1[0:3, 0:3]
     coupling: tuple[Tensor, Tensor, Tensor]  # F1[0:3, 3]
@@ -116,7 +116,7 @@ class _Stage1System(NamedTuple):
 
 
 def _stage1_system(cols: _Columns, k: Tensor, omega: Tensor) -> _Stage1System:
-    """Stage-1 normal equations (SPEC 6.1).
+    """Stage-1 normal equations (docs/model.md §6.1).
 
     With ``a_m = [u'_m; -r_hat_m]`` the design rows are ``G1_m = -2 a_m^T`` and ``h1_m = -2 k_m``
     (``k_m = (||u'_m||^2 - r_hat_m^2) / 2``), so ``F1 = G1^T W1 G1 = sum_m omega_m a_m a_m^T`` and
@@ -135,7 +135,7 @@ def _stage1_system(cols: _Columns, k: Tensor, omega: Tensor) -> _Stage1System:
 
 
 def _stage2_correction(cols: _Columns, theta: Tensor, omega: Tensor) -> Tensor:
-    """Linearised stage-2 correction ``Delta`` ``(3, E)`` (SPEC 6.1).
+    """Linearised stage-2 correction ``Delta`` ``(3, E)`` (docs/model.md §6.1).
 
     With ``P = B2^-1 G2 = [I3; q^T]``, ``q = s'_1 / d_1`` and ``cov1 = F1^-1`` (re-estimated
     ``d_m``): ``G2^T W2 G2 = P^T F1 P = sum_m omega_m c_m c_m^T`` with ``c_m = u'_m - r_hat_m q``,
@@ -155,7 +155,7 @@ def _stage2_correction(cols: _Columns, theta: Tensor, omega: Tensor) -> Tensor:
 
 
 def _gauss_newton(cols: _Columns, position: Tensor, steps: int) -> Tensor:
-    """``steps`` Gauss-Newton steps on ``sum_m (r_hat_m - r_m(s))^2 / sigma_m^2`` (SPEC 6.1).
+    """``steps`` Gauss-Newton steps on ``sum_m (r_hat_m - r_m(s))^2 / sigma_m^2`` (docs/model.md §6.1).
 
     A step is kept, per scenario, only where the weighted cost does not increase (and is not
     NaN), so the refinement never makes the fit worse. ``position``: ``(3, E)`` m in the
@@ -176,7 +176,7 @@ def _gauss_newton(cols: _Columns, position: Tensor, steps: int) -> Tensor:
 
     cost, residual, unit_tx, unit_rx = evaluate(position)
     for _ in range(steps):
-        # Jacobian rows g_m = s'/||s'|| + (s' - u'_m)/||s' - u'_m|| (SPEC 6.2)
+        # Jacobian rows g_m = s'/||s'|| + (s' - u'_m)/||s' - u'_m|| (docs/model.md §6.2)
         jac = [unit_rx[i] + unit_tx[i] for i in range(3)]
         wj = [cols.inv_var * x for x in jac]
         normal = Sym3(wdot(wj[0], jac[0]), wdot(wj[0], jac[1]), wdot(wj[0], jac[2]),
@@ -214,7 +214,7 @@ def tswls(
     ridge: float = DEFAULT_RIDGE,
     compute_dtype: torch.dtype | None = torch.float64,
 ) -> TSWLSResult:
-    """Locate the target from bistatic range sums by TSWLS (SPEC 6.1) with failure handling (6.4).
+    """Locate the target from bistatic range sums by TSWLS (docs/model.md §6.1) with failure handling (6.4).
 
     Args:
         transmitter: ``(E, 3)`` m, the active UAV ``u_0``.
@@ -242,7 +242,7 @@ def tswls(
     Returns:
         `TSWLSResult` ``(position, failed, stage1, cond)``.
 
-    A row is ``failed`` when (SPEC 6.4): the estimate is non-finite (any non-finite input makes
+    A row is ``failed`` when (docs/model.md §6.4): the estimate is non-finite (any non-finite input makes
     it so; an infinite variance makes ``F1`` singular instead); ``cond > cond_max``
     (near-coplanar, coincident or otherwise ill-conditioned geometry); the stage-1 ``d_0``
     estimate is not positive; or the estimate is absurd (``max_range_ratio``). Failed rows get
@@ -271,7 +271,7 @@ def tswls(
     out_dtype = transmitter.dtype
     work = compute_dtype or out_dtype
 
-    # per-receiver columns, (M, E) each (SPEC 6.1)
+    # per-receiver columns, (M, E) each (docs/model.md §6.1)
     u0 = transmitter.to(work)  # (E, 3)
     r = receiver_rows(range_sums, work)
     inv_var = receiver_rows(range_variances, work).clamp_min_(MIN_VARIANCE_M2).reciprocal_()
@@ -304,7 +304,7 @@ def tswls(
     if refine_steps > 0:
         position = _gauss_newton(cols, position, refine_steps)
 
-    # Failure detection (SPEC 6.4). Any non-finite input makes theta1 non-finite (an infinite
+    # Failure detection (docs/model.md §6.4). Any non-finite input makes theta1 non-finite (an infinite
     # variance instead makes F1 singular: cond = inf).
     range_limit = (-max_range_ratio) * cols.neg_r.amax(dim=0)  # max_range_ratio * min_m r_hat_m
     failed = (

@@ -1,10 +1,10 @@
-"""The paper's analytical positioning-error results of section IV (SPEC 6.3).
+"""The paper's analytical positioning-error results of section IV (docs/model.md §6.3).
 
 Theorem 2: with equal receiver distances ``d_m`` and the range-sum noise model
-``sigma_m^2 = k (d_m + d_0)^2`` (SPEC 5), the linearised error is
+``sigma_m^2 = k (d_m + d_0)^2`` (docs/model.md §5), the linearised error is
 ``e = sqrt(k (d_m + d_0)^2 trace((M^T M)^-1))``, where ``M`` is the ``(M_rx, 3)`` Jacobian of the
-range sums w.r.t. the target position (the paper's eq. (m3); `range_sum_jacobian`), rows
-``g_m = (s - u_m)/d_m + (s - u_0)/d_0``. With equal noise this equals the CRLB of SPEC 6.2.
+range sums w.r.t. the target position (the paper's eq. (29); `range_sum_jacobian`), rows
+``g_m = (s - u_m)/d_m + (s - u_0)/d_0``. With equal noise this equals the CRLB of docs/model.md §6.2.
 
 Lemma 2: ``e = 1.5 (L_min + d_0) sqrt(k)``. The paper drops the transmitter term ``(s - u_0)/d_0``
 from ``M`` ("``d_0`` is a constant") and takes ``M^T M = (4/3) I`` (a regular tetrahedron of
@@ -39,14 +39,14 @@ def theorem2_error(
     *,
     max_error_m: float = DEFAULT_MAX_RMSE_M,
 ) -> Tensor:
-    """Theorem 2's positioning error ``e = sqrt(k (d_m + d_0)^2 trace((M^T M)^-1))`` (SPEC 6.3).
+    """Theorem 2's positioning error ``e = sqrt(k (d_m + d_0)^2 trace((M^T M)^-1))`` (docs/model.md §6.3).
 
     Args:
         k: noise coefficient of ``sigma_m^2 = k (d_m + d_0)^2`` (dimensionless), scalar or
             broadcastable to ``(...)``.
         d_m: m, the common passive-UAV-to-target distance (Theorem 2 assumes them equal).
         d_0: m, the active-UAV-to-target distance.
-        geometry: ``(..., M, 3)`` the matrix ``M`` of eq. (m3), e.g. from `range_sum_jacobian`.
+        geometry: ``(..., M, 3)`` the matrix ``M`` of eq. (29), e.g. from `range_sum_jacobian`.
         max_error_m: value returned where ``M^T M`` is singular (the error is then unbounded).
 
     Returns:
@@ -71,7 +71,7 @@ def theorem2_error(
 def lemma2_bound(
     l_min: float | Tensor, d0: float | Tensor, k: float | Tensor
 ) -> float | Tensor:
-    """Lemma 2's minimum positioning error ``e = 1.5 (L_min + d_0) sqrt(k)`` (SPEC 6.3), in m.
+    """Lemma 2's minimum positioning error ``e = 1.5 (L_min + d_0) sqrt(k)`` (docs/model.md §6.3), in m.
 
     Args:
         l_min: m, the safety distance ``L_min`` (the common passive-to-target distance).

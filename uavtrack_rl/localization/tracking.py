@@ -1,4 +1,4 @@
-"""A tracking filter at the BS and its yardstick, the posterior CRLB (SPEC 6.5).
+"""A tracking filter at the BS and its yardstick, the posterior CRLB (docs/model.md §6.5).
 
 The BS sees the same target slot after slot. `track_step` is a batched iterated extended Kalman
 filter (IEKF) with a constant-velocity (CV) motion model, fed by the per-slot range-sum reports.
@@ -10,7 +10,7 @@ filter (IEKF) with a constant-velocity (CV) motion model, fed by the per-slot ra
 * Update: the measurement ``r_hat = r(s) + n`` (eq. 2) depends on the position alone, so the
   maximum a posteriori (MAP) position minimises ``C(s) + (s - s_pred)^T P_pp^-1 (s - s_pred)``
   (Levenberg-Marquardt from the prediction: the IEKF update); with ``D`` the Fisher
-  information of the range sums at the MAP position (SPEC 6.2) the posterior is
+  information of the range sums at the MAP position (docs/model.md §6.2) the posterior is
   ``P_pp <- C = (P_pp^-1 + D)^-1``, ``K_v = P_pv^T P_pp^-1``, ``v <- v + K_v (s_map - s_pred)``,
   ``P_pv <- P_pv - (P_pp - C) K_v^T``, ``P_vv <- P_vv - K_v (P_pp - C) K_v^T``.
 * Gate: the weighted residual ``C`` of the reports at the MAP position is tested against the

@@ -1,4 +1,4 @@
-"""Masked epsilon-greedy exploration at the cost of an argmax (issue 10, ALGORITHMS.md 5).
+"""Masked epsilon-greedy exploration at the cost of an argmax (docs/methods.md §7, docs/performance.md).
 
 TorchRL's :class:`~torchrl.modules.EGreedyModule` draws its random actions with the action spec's
 ``rand()``, which for a masked :class:`~torchrl.data.Categorical` spec is a ``torch.multinomial``

@@ -1,4 +1,4 @@
-"""TorchRL's ``QValueModule`` with a faster categorical argmax (issue 10).
+"""TorchRL's ``QValueModule`` with a faster categorical argmax (docs/performance.md).
 
 On CPU, ``torch.argmax(x, dim=-1)`` over a ``(4096, 5, 100)`` float tensor costs about twice
 ``x.max(dim=-1).indices`` (5.1 ms against 2.8 ms, one thread, torch 2.13), which returns the same
@@ -34,7 +34,7 @@ class FastQValueModule(QValueModule):
 
 
 class MaskedGreedyHead(nn.Module):
-    """Greedy allowed action of per-agent linear heads, computing only the allowed outputs (issue 10).
+    """Greedy allowed action of per-agent linear heads, computing only the allowed outputs (docs/performance.md).
 
     ``net`` is a per-agent network whose last layer is linear: ``net.hidden(observation)`` gives the
     last hidden layer agent-major ``(A, B', H)`` and the batch shape ``*B``, ``net.linear_head()``

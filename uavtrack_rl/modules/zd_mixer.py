@@ -126,7 +126,7 @@ class ZDMixer(Mixer):
         if self.qmixer is None:
             mean_total = agent_mean.sum(-2)  # sum_m M_m, (*B, 1)
         else:
-            # QMixer.mix views its inputs, so they must be contiguous (ALGORITHMS.md 5)
+            # QMixer.mix views its inputs, so they must be contiguous (docs/methods.md §7)
             mean_total = self.qmixer(agent_mean.contiguous(), state.contiguous())  # (*B, 1)
         return mean_total + shape_sum
 

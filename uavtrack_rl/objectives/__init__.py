@@ -1,4 +1,4 @@
-"""Losses: ZD-RL (ALGORITHMS.md 1), QTRAN-base (ALGORITHMS.md 2) and a teacher's large-margin term (issue 8)."""
+"""Losses: ZD-RL (docs/methods.md §1), QTRAN-base (docs/methods.md §2) and a teacher's large-margin term (docs/methods.md §6)."""
 
 from uavtrack_rl.objectives._terms import total_loss
 from uavtrack_rl.objectives.qtran import QTranLoss

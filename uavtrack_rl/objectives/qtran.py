@@ -1,4 +1,4 @@
-"""QTRAN-base: value factorisation by transformation (Son et al. 2019; ALGORITHMS.md 2).
+"""QTRAN-base: value factorisation by transformation (Son et al. 2019; docs/methods.md §2).
 
 Environment-agnostic: the loss sees agent groups, actions, masks, a team reward and a state.
 """
@@ -23,7 +23,7 @@ TD_LOSSES = ("l2", "smooth_l1", "l1")
 
 
 class QTranLoss(LossModule):
-    r"""The QTRAN-base loss (Son et al., ICML 2019, eqs. 6-7 there; ALGORITHMS.md 2).
+    r"""The QTRAN-base loss (Son et al., ICML 2019, eqs. 6-7 there; docs/methods.md §2).
 
     Three networks: per-agent utilities :math:`Q_m(o_m, u_m)` (the policy acts greedily on them),
     a joint action value :math:`Q_{jt}(s, u)` on ``[state, one-hot joint action]`` and a state value

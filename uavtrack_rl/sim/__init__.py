@@ -1,4 +1,4 @@
-"""Pure batched physics (SPEC 2-8): tensors in, tensors out, batched over scenarios ``E`` (and agents).
+"""Pure batched physics (docs/model.md §2-§8): tensors in, tensors out, batched over scenarios ``E`` (and agents).
 
 Nothing here knows about learning or TorchRL; the environment composes these functions.
 """

@@ -1,4 +1,4 @@
-"""Passive-UAV -> ground-BS air-to-ground link (paper eqs. 7-12, SPEC 7).
+"""Passive-UAV -> ground-BS air-to-ground link (paper eqs. 7-12, docs/model.md §7).
 
 Shapes: ``passive_positions (E, M, 3)`` (m), BS position ``(3,)`` or ``(E, 3)`` (m); results
 ``(E, M)``. Angles in degrees here only where the name says ``_deg`` (eq. 9 is written in degrees).
@@ -41,7 +41,7 @@ def los_probability(elevation_deg: Tensor, X: float = 11.9, Y: float = 0.13) -> 
 def elevation_deg(passive_positions: Tensor, bs_position: Tensor) -> tuple[Tensor, Tensor]:
     """Elevation angle of each passive UAV seen from the BS, and the passive-BS distance.
 
-    ``chi = asin(dz / k)`` in degrees (SPEC 7), ``dz`` the height above the BS (the paper's ``z_m`` for
+    ``chi = asin(dz / k)`` in degrees (docs/model.md §7), ``dz`` the height above the BS (the paper's ``z_m`` for
     a BS at ground level), ``k = ||u_m - s_B||``.
 
     Args:
@@ -97,7 +97,7 @@ def bs_link(
     deadline_s: float = 1.0,
     c_mps: float = 3e8,
 ) -> BSLink:
-    """Path loss, SNR, delay and outage of every passive-to-BS report (eqs. 7-12, SPEC 7).
+    """Path loss, SNR, delay and outage of every passive-to-BS report (eqs. 7-12, docs/model.md §7).
 
     - eq. 7/8: ``l = L_FS(1 m) + 10 mu log10(k) + eta + shadow`` for LoS / NLoS; ``eta`` are the
       Al-Hourani excess losses (dB), ``shadow ~ N(0, var)`` (dB) independent, drawn from ``generator``

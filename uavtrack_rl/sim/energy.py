@@ -1,4 +1,4 @@
-"""Rotary-wing flight power and energy (paper eq. 32 in Sec. VI, Fig. 11; SPEC 8).
+"""Rotary-wing flight power and energy (paper eq. 32 in Sec. VI, Fig. 11; docs/model.md §8).
 
 The paper's flight-energy equation (eq. 32 counting the LaTeX's numbered equations) is the
 rotary-wing model of Zeng, Xu, Zhang (2019), written with ``C1 = sqrt(2) P_i v0``:
@@ -62,7 +62,7 @@ def _power_terms(speed: Tensor, cos_pitch: Tensor, climb_coeff: Tensor, include_
 
 
 def _pitch_terms(pitch: Tensor, weight_n: float) -> tuple[Tensor, Tensor]:
-    """``(cos(pitch), M g max(sin(pitch), 0))``: the climb term never goes negative (SPEC 8 [D])."""
+    """``(cos(pitch), M g max(sin(pitch), 0))``: the climb term never goes negative (docs/model.md §8 [D])."""
     return torch.cos(pitch), weight_n * torch.clamp_min(torch.sin(pitch), 0.0)
 
 
@@ -78,7 +78,7 @@ def flight_power(
     blade_profile_power_w: float = 79.86,
     tip_speed_mps: float = 120.0,
 ) -> Tensor:
-    """Propulsion power (W) at ``speed`` (m/s) and flight-path angle ``pitch`` (rad), SPEC 8.
+    """Propulsion power (W) at ``speed`` (m/s) and flight-path angle ``pitch`` (rad), docs/model.md §8.
 
     Args:
         speed, pitch: broadcastable tensors, e.g. ``(E, A)``.
@@ -113,7 +113,7 @@ def capped_speed(
     include_blade_profile: bool = False,
     **consts: float,
 ) -> Tensor:
-    """Largest speed ``<= commanded`` whose slot energy meets ``E_F <= cap_j`` (SPEC 8 [D], Fig. 11).
+    """Largest speed ``<= commanded`` whose slot energy meets ``E_F <= cap_j`` (docs/model.md §8 [D], Fig. 11).
 
     ``cap_j=None`` returns the commanded speed. Where no speed in ``[0, commanded]`` meets the cap,
     **[D]** the energy-minimising speed in ``[0, commanded]`` is returned (the caller can flag it by

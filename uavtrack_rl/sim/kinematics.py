@@ -1,4 +1,4 @@
-"""Controlled-UAV kinematics (paper eq. 1, SPEC 2).
+"""Controlled-UAV kinematics (paper eq. 1, docs/model.md §2).
 
 Pure batched tensor functions: positions ``(E, A, 3)`` in metres, angles in radians, speeds in m/s.
 dtype and device follow the inputs.
@@ -78,7 +78,7 @@ def step_uavs(
     yaw_mode: str = "relative",
     z_min_m: float = 10.0,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Move every controlled UAV one slot (eq. 1, SPEC 2).
+    """Move every controlled UAV one slot (eq. 1, docs/model.md §2).
 
     ``u_{t+1} = u_t + v dt [cos(yaw) cos(pitch), sin(yaw) cos(pitch), sin(pitch)]``.
 
@@ -110,6 +110,6 @@ def step_uavs(
     torch.addcmul(positions[..., 0], level_m, torch.cos(new_headings), out=new_positions[..., 0])
     torch.addcmul(positions[..., 1], level_m, torch.sin(new_headings), out=new_positions[..., 1])
     altitude = torch.addcmul(positions[..., 2], step_m, torch.sin(pitch_action))
-    altitude_clipped = altitude < z_min_m  # SPEC 2 [D] altitude floor
+    altitude_clipped = altitude < z_min_m  # docs/model.md §2 [D] altitude floor
     torch.clamp_min(altitude, z_min_m, out=new_positions[..., 2])
     return new_positions, new_headings, altitude_clipped

@@ -1,4 +1,4 @@
-"""Active-UAV -> target -> passive-UAV sensing link and ranging noise (paper eqs. 2-6, SPEC 5).
+"""Active-UAV -> target -> passive-UAV sensing link and ranging noise (paper eqs. 2-6, docs/model.md §5).
 
 Shapes: ``p0_w (E,)`` transmit power (W), ``d0 (E,)`` active-target distance (m), ``dm (E, M)``
 target-passive distances (m). Results are ``(E, M)`` unless stated. dtype and device follow ``dm``.
@@ -32,7 +32,7 @@ def noise_power_w(noise_dbm: float = -95.0) -> float:
 
 
 def toa_constant_m2(bandwidth_hz: float = 1e6, c_mps: float = 3e8) -> float:
-    """Time-of-arrival ranging constant ``C = c^2 / (8 pi^2 B_rms^2)`` (m^2), SPEC 5.
+    """Time-of-arrival ranging constant ``C = c^2 / (8 pi^2 B_rms^2)`` (m^2), docs/model.md §5.
 
     ``B_rms = W / sqrt(12)`` (flat spectrum of width ``W``), so ``C = 1.5 c^2 / (pi^2 W^2)``:
     13678 m^2 at 1 MHz. Range variance is ``C / SNR_eff``.
@@ -86,7 +86,7 @@ def bistatic_calibration(
 ) -> float:
     """``beta0^2 |x|^2`` (m^4) that makes ``bistatic`` equal ``range_sum`` at the calibration point.
 
-    SPEC 5: at ``d0 = dm = d``, ``p0 = p_ref``: ``C eps^2 d^4 / (G_p p_ref beta) = k_ref (2 d)^2``, so
+    docs/model.md §5: at ``d0 = dm = d``, ``p0 = p_ref``: ``C eps^2 d^4 / (G_p p_ref beta) = k_ref (2 d)^2``, so
     ``beta = C eps^2 d^2 / (4 G_p p_ref k_ref)`` (about 6.99e-4 m^4 for the defaults; the echo SNR at
     the calibration point is then about 13.4 dB).
     """
@@ -111,7 +111,7 @@ def range_variance(
     c_mps: float = 3e8,
     with_snr: bool = True,
 ) -> tuple[Tensor, Tensor | None]:
-    """Range-sum noise variance ``sigma_m^2`` (m^2) and the per-passive SNR (dB), SPEC 5 [D].
+    """Range-sum noise variance ``sigma_m^2`` (m^2) and the per-passive SNR (dB), docs/model.md §5 [D].
 
     Models (config ``noise.model``):
 

@@ -1,4 +1,4 @@
-"""Scripted target trajectories (SPEC 3).
+"""Scripted target trajectories (docs/model.md §3).
 
 The target's whole episode is precomputed at reset: every function returns ``(E, V+1, 3)`` positions
 (m) for slots ``0..V``. Shapes are **[D]** (the paper gives only end points). All curved shapes are
@@ -104,7 +104,7 @@ def line_trajectory(
     device: torch.device | str | None = None,
     dtype: torch.dtype | None = None,
 ) -> Tensor:
-    """Straight line from ``start_m`` towards ``end_m`` (SPEC 3, Fig. 4).
+    """Straight line from ``start_m`` towards ``end_m`` (docs/model.md §3, Fig. 4).
 
     Args:
         E: number of scenarios.
@@ -148,7 +148,7 @@ def c_curve_trajectory(
     device: torch.device | str | None = None,
     dtype: torch.dtype | None = None,
 ) -> Tensor:
-    """Constant-turn arc "C" (SPEC 3 [D]): turn rate ``sweep / V`` per slot, constant speed.
+    """Constant-turn arc "C" (docs/model.md §3 [D]): turn rate ``sweep / V`` per slot, constant speed.
 
     Args:
         E: number of scenarios.
@@ -187,7 +187,7 @@ def s_curve_trajectory(
     device: torch.device | str | None = None,
     dtype: torch.dtype | None = None,
 ) -> Tensor:
-    """Two opposite arcs "S" (SPEC 3 [D]) at constant speed (the x-axis of Fig. 5).
+    """Two opposite arcs "S" (docs/model.md §3 [D]) at constant speed (the x-axis of Fig. 5).
 
     The first ``ceil(V/2)`` slots turn one way, the remaining ``floor(V/2)`` the other way, at the same
     turn rate ``sweep / (V/2)`` per slot: each arc sweeps ``sweep_deg`` (180 = two semicircles of
@@ -240,7 +240,7 @@ def random_trajectory(
     device: torch.device | str | None = None,
     dtype: torch.dtype | None = None,
 ) -> Tensor:
-    """Random manoeuvres (SPEC 3, Fig. 4(j-l)), seeded by ``generator``.
+    """Random manoeuvres (docs/model.md §3, Fig. 4(j-l)), seeded by ``generator``.
 
     Each slot draws a yaw change ``U(-max_turn, max_turn)`` (added to the heading before the move, as
     relative yaw in eq. 1) and an absolute pitch ``U(-max_pitch, max_pitch)``; the step is

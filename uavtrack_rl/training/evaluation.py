@@ -1,4 +1,4 @@
-"""Greedy evaluation on a fixed set of scenarios (ALGORITHMS.md 3)."""
+"""Greedy evaluation on a fixed set of scenarios (docs/methods.md §3)."""
 
 from __future__ import annotations
 
