@@ -134,6 +134,18 @@ def test_missing_run_and_missing_models_are_refused_in_one_line(runs, tmp_path, 
     assert len(err.splitlines()) == 1 and "--models=" in err and "python -m uavtrack_rl.export" in err
 
 
+def test_export_needs_the_export_extra_only(runs, tmp_path, monkeypatch):
+    """``pip install -e ".[export]"`` without ``pettingzoo``: the export and the ONNX flight still work."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pettingzoo", None)  # import pettingzoo now raises ImportError
+    monkeypatch.delitem(sys.modules, "uavtrack_rl.envs.pettingzoo_adapter", raising=False)
+    models = export.export_run(runs["vdn"], tmp_path)
+    report = export.check_agreement(runs["vdn"], models, n=300)
+    assert report["onnx_equal"] == dict.fromkeys(AGENTS, 300)
+    assert "uavtrack_rl.envs.pettingzoo_adapter" not in sys.modules
+
+
 def test_scripted_run_is_refused_in_one_line(tmp_path, capsys):
     # what a scripted run leaves (the trainer writes results.json and no checkpoint for it)
     (tmp_path / RESULTS).write_text(json.dumps({"algo": "planner"}))

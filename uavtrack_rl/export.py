@@ -3,7 +3,7 @@
 Needs the optional extra ``export`` (``pip install -e ".[export]"``: ``onnx``, ``onnxruntime``).
 Decentralised execution as the paper describes it: each UAV decides from its own observation with
 its own network. For every UAV (``active``, ``passive_0`` .. ``passive_{M-1}``, as
-:mod:`uavtrack_rl.envs.pettingzoo_adapter` names them) this writes
+:mod:`uavtrack_rl.envs.roles` names them, as the PettingZoo adapter does) this writes
 
 - ``<uav>.onnx`` (opset 17, legacy TorchScript-based exporter): inputs ``observation`` float32
   ``(batch, obs_dim)`` and ``action_mask`` bool ``(batch, n)`` over the UAV's own actions (the
@@ -166,7 +166,7 @@ def load_run(run_dir: str | Path) -> tuple[Any, Any, Any]:
 
 def uav_policies(cfg: Any, algo: Any, env: Any) -> dict[str, UAVPolicy]:
     """One :class:`UAVPolicy` per UAV (``{"active": ..., "passive_0": ...}``), in eval mode."""
-    from uavtrack_rl.envs.pettingzoo_adapter import agent_names
+    from uavtrack_rl.envs.roles import agent_names
 
     name = cfg.algo.name
     mask = env.reset()["agents", "action_mask"][0]  # (A, U): each UAV's own actions, ascending

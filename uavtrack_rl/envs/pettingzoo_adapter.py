@@ -34,16 +34,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from uavtrack_rl.envs.factory import compose_config, make_env
-
-ACTIVE = "active"
+from uavtrack_rl.envs.roles import ACTIVE, agent_names
 _TEAM_INFO = ("error_m", "crlb_m", "violations", "altitude_violations", "localization_failed",
               "transmit_energy_j")
 _TEAM_VECTORS = ("estimate", "target_position")
-
-
-def agent_names(n_passive: int) -> list[str]:
-    """``["active", "passive_0", ..., "passive_{n_passive-1}"]``: the native agent order."""
-    return [ACTIVE] + [f"passive_{i}" for i in range(n_passive)]
 
 
 def paper_overrides(overrides: list[str] | None) -> list[str]:
