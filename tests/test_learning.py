@@ -29,8 +29,8 @@ def test_learning_beats_random_by_20_percent(method, tmp_path):
 @pytest.mark.slow
 def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward(tmp_path):
     """Sanity (issue 8): with a reward whose optimum is known, the default learner (ZD-RL, its
-    defaults: gamma 0.9, N = 8, lr 5e-4; ``recipe=paper``: the default recipe's teacher and hint aim
-    at the paper's objective, the CRLB, not at this reward) learns to close in on the target. The diagnostic reward
+    defaults: gamma 0.9, N = 8, lr 5e-4; ``recipe=paper``, the default, pinned: ``recipe=planner_hint``'s
+    teacher and hint aim at the paper's objective, the CRLB, not at this reward) learns to close in on the target. The diagnostic reward
     ``env.reward.mode=distance_improvement`` pays the slot's decrease of the UAVs' mean distance to the
     true target (no penalty), so an episode's reward sum is the distance closed; the UAVs see the
     BS's estimate (``env.obs.include_estimate``: without it no policy knows where the target is).

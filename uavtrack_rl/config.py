@@ -656,25 +656,35 @@ def _hydra_error_line(err: BaseException, overrides: list[str]) -> str:
     return message if reason in message else f"{message}: {reason}"
 
 
-@contextlib.contextmanager
-def one_line_errors(overrides: list[str]):
-    """Report a bad configuration as a command line user wants it: ``error: <one line>`` on stderr
-    (the key, the value, what is allowed), no traceback, exit status 2. Covers :class:`ConfigError`,
-    the package's other ``invalid config value`` errors and Hydra's composition and override errors;
-    anything else propagates with its traceback."""
+def config_error_line(err: BaseException, overrides: list[str]) -> Optional[str]:
+    """The one line (key, value, what is allowed) for a configuration error: a :class:`ConfigError`,
+    the package's other ``invalid config value`` / ``invalid value`` errors and Hydra's composition
+    and override errors; ``None`` for any other exception."""
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    if isinstance(err, ConfigError):
+        return str(err)
+    if isinstance(err, (HydraException, OmegaConfBaseException)):
+        return _hydra_error_line(err, overrides)
+    if isinstance(err, (ValueError, FileNotFoundError)) and str(err).startswith(("invalid config value",
+                                                                                 "invalid value")):
+        return " ".join(str(err).split())
+    return None
+
+
+@contextlib.contextmanager
+def one_line_errors(overrides: list[str]):
+    """Report a bad configuration as a command line user wants it: ``error: <one line>`` on stderr
+    (:func:`config_error_line`), no traceback, exit status 2; anything else propagates with its
+    traceback."""
     try:
         yield
-    except ConfigError as err:
-        _exit_with(str(err))
-    except (HydraException, OmegaConfBaseException) as err:
-        _exit_with(_hydra_error_line(err, overrides))
-    except (ValueError, FileNotFoundError) as err:
-        if not str(err).startswith(("invalid config value", "invalid value")):
+    except Exception as err:
+        line = config_error_line(err, overrides)
+        if line is None:
             raise
-        _exit_with(" ".join(str(err).split()))
+        _exit_with(line)
 
 
 def _exit_with(line: str) -> None:
