@@ -1,6 +1,6 @@
 """Environment throughput: scenario-steps per second, and env step vs bare TSWLS solve.
 
-The step/TSWLS ratio (issue 10's bar: at most 3x at E = 4096) alternates one env step and one
+The step/TSWLS ratio (the project's bar: at most 3x at E = 4096, docs/performance.md) alternates one env step and one
 bare solve, so the machine's load hits both alike, and reports wall-clock medians and, with
 ``--threads 1``, the thread's CPU time (which a shared machine's preemption does not inflate).
 

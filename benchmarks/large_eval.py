@@ -1,4 +1,4 @@
-"""Trained runs and the references on a large fresh evaluation set, with paired intervals (issue 8).
+"""Trained runs and the references on a large fresh evaluation set, with paired intervals (docs/results.md).
 
 A run's own evaluation (128 scenarios in the quick preset) cannot rank policies whose mean errors
 differ by a few metres: the mean is a heavy tail, and over 12 disjoint sets of 128 scenarios

@@ -1,4 +1,4 @@
-"""What the teacher's large-margin term costs per gradient update (issue 10, sixth and seventh sessions).
+"""What the teacher's large-margin term costs per gradient update.
 
 ZD-RL and VDN on the default recipe's env (the BS's suggested move in the observation), with
 ``algo.teacher=none`` and ``planner``: one update at batch 512 as the trainer makes it (buffer
@@ -7,7 +7,7 @@ method's own collected batch, teacher labels kept as the trainer keeps them), th
 updates taken in rotation (``train_throughput.interleaved_medians``) so that the machine's drift
 hits all alike. Three settings: no teacher; the teacher term on a separate pass of the online
 network for every action's value (``TeacherMarginLoss(..., action_values=online_action_values(loss))``,
-the sixth session's form: one more forward and backward of the per-UAV nets); and the trainer's
+an earlier form: one more forward and backward of the per-UAV nets); and the trainer's
 form, which ranks the values the method's own forward computes (one body pass for both terms).
 
 Run: ``python benchmarks/teacher_cost.py [--threads 2] [--updates 100]``.

@@ -1,4 +1,4 @@
-"""Training throughput per method: collection rates beside the update time, in one run (issue 10).
+"""Training throughput per method: collection rates beside the update time, in one run (docs/performance.md).
 
 For every method and every scenario count E, in one process on one machine:
 
@@ -16,7 +16,7 @@ For every method and every scenario count E, in one process on one machine:
 The three loops are timed in rotation (``--rounds``) and the median rate is reported, so that a
 shared machine's drift hits every column alike. ``--reference`` adds TorchRL's ``EGreedyModule``
 in place of the project's exploration and, for ZD-RL, the greedy action from the full ``U x N``
-quantile head: the state before issue 10, measured in the same process.
+quantile head: the library's pieces as they are, measured in the same process.
 
 Run: ``python benchmarks/train_throughput.py [--threads 2] [--sizes 256 4096] [--reference]``.
 Prints a table, the issue's bars, then (last line) one JSON object with every figure.

@@ -1,4 +1,4 @@
-"""StackedMultiAgentMLP (issue 10): TorchRL's MultiAgentMLP without vmap gives the same numbers."""
+"""StackedMultiAgentMLP: TorchRL's MultiAgentMLP without vmap gives the same numbers."""
 
 from __future__ import annotations
 

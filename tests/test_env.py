@@ -88,7 +88,7 @@ def test_ball_start_respects_rules():
 
 
 def test_coplanar_geometry_is_flagged_and_finite():
-    """Every UAV and the target at one altitude with level flight: TSWLS is singular (SPEC 6.4)."""
+    """Every UAV and the target at one altitude with level flight: TSWLS is singular (docs/model.md §6.4)."""
     env = _env(64, ["env=line"])
     td = env.reset()
     env._uav_pos = env._uav_pos.clone()
@@ -202,7 +202,7 @@ def test_gymnasium_adapter_passes_env_checker():
 
 
 def test_flight_energy_cap_slows_the_uavs():
-    """SPEC 8 [D]: under a 500 J cap a UAV flies the largest speed <= commanded that meets it."""
+    """docs/model.md §8 [D]: under a 500 J cap a UAV flies the largest speed <= commanded that meets it."""
     over = ["env.kinematics.speed_mps=40", "env.energy.include_blade_profile=true", "env.init.radius_m=3000"]
     free = _env(16, over).rollout(3, break_when_any_done=False)
     capped_env = _env(16, over + ["env.energy.flight_cap_j=500"])

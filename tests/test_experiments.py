@@ -1,8 +1,8 @@
-"""The paper's experiments (issue 7): configs, the sweep protocol, the evaluation command, the figure
+"""The paper's experiments: configs, the sweep protocol, the evaluation command, the figure
 command, launchers and the notebooks.
 
 The end-to-end tests share one set of smoke multiruns (``uavtrack_rl.experiments.smoke_results``:
-``preset=smoke``, one seed, two swept values), made once per session, two multiruns at a time.
+``preset=smoke``, one seed, two swept values), made once per test run, two multiruns at a time.
 """
 
 from __future__ import annotations

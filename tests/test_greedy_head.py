@@ -1,4 +1,4 @@
-"""MaskedGreedyHead (issue 10): the greedy action of a masked linear head from its allowed rows only.
+"""MaskedGreedyHead: the greedy action of a masked linear head from its allowed rows only.
 
 Reference everywhere: TorchRL's QValueModule on the full head (masked values filled with finfo.min,
 argmax), the path every value-based method acted with before.

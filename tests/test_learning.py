@@ -1,6 +1,6 @@
 """Learning improves on random with a CI-sized, seeded budget (``preset=ci_learn``, s_curve).
 
-The bar (issues 3 and 6): ZD-RL, VDN, QTRAN and MAPPO as the paper trains them (``recipe=paper``) each
+The bar: ZD-RL, VDN, QTRAN and MAPPO as the paper trains them (``recipe=paper``) each
 cut the mean evaluation error by at least 20 % relative to the random policy on the same evaluation
 scenarios. Pursuit's figure is printed beside them. With the opt-in recipe beyond the paper
 (``recipe=planner_hint``) and 32 updates per batch, ZD-RL beats pursuit on the CI scenario.
@@ -28,7 +28,7 @@ def test_learning_beats_random_by_20_percent(method, tmp_path):
 
 @pytest.mark.slow
 def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward(tmp_path):
-    """Sanity (issue 8): with a reward whose optimum is known, the default learner (ZD-RL, its
+    """Sanity: with a reward whose optimum is known, the default learner (ZD-RL, its
     defaults: gamma 0.9, N = 8, lr 5e-4; ``recipe=paper``, the default, pinned: ``recipe=planner_hint``'s
     teacher and hint aim at the paper's objective, the CRLB, not at this reward) learns to close in on the target. The diagnostic reward
     ``env.reward.mode=distance_improvement`` pays the slot's decrease of the UAVs' mean distance to the
@@ -36,7 +36,7 @@ def test_default_learner_closes_80_percent_of_pursuits_gain_on_a_distance_reward
     BS's estimate (``env.obs.include_estimate``: without it no policy knows where the target is).
     Bar: at least 80 % of pursuit's gain over random in reward sum. The budget is the CI scenario's
     with 40x the gradient steps (6,400): with ci_learn's own 160 the same learner closes 17 %,
-    with 1,600 43 % (the plateau of issue 8 is a shortage of gradient steps)."""
+    with 1,600 43 % (the plateau at the quick budget is a shortage of gradient steps)."""
     cfg = compose_config(["algo=zdrl", "preset=ci_learn", "recipe=paper", "env.reward.mode=distance_improvement",
                           "env.reward.violation_penalty=0", "env.obs.include_estimate=true",
                           "train.updates_per_batch=160"])

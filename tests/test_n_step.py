@@ -1,4 +1,4 @@
-"""n-step targets (``algo.n_steps``, issue 8): the stored transitions against a brute-force sum over
+"""n-step targets (``algo.n_steps``): the stored transitions against a brute-force sum over
 the rollout, across batch boundaries and episode ends; every off-policy loss discounts by
 ``gamma ** k``; bad values are refused with the key named."""
 

@@ -1,5 +1,5 @@
-"""REPRODUCTION.md (issue 9): every figure it embeds exists, Figs. 4-12 and Table IV are all embedded,
-every paper number of EXPERIMENTS.md has its row, and every number in the measured column of its
+"""REPRODUCTION.md: every figure it embeds exists, Figs. 4-12 and Table IV are all embedded,
+every paper number of docs/experiments.md has its row, and every number in the measured column of its
 main table is a number of a CSV under ``docs/figures/`` (as printed: the CSV value formatted with the
 same decimals, in the CSV's unit or in milliseconds of a value in seconds)."""
 

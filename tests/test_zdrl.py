@@ -563,7 +563,7 @@ def test_one_step_bandit_learns_the_team_reward_distribution():
 
 def test_paper_grid_top_atom_biases_the_mean_upward():
     """Paper grid (tau_N = 1): the last atom only ever receives upward gradient, so the learned
-    mean overestimates E[R] (ALGORITHMS.md 1); the greedy action is still right here."""
+    mean overestimates E[R] (docs/methods.md §1); the greedy action is still right here."""
     torch.manual_seed(0)
     greedy, quantiles = train_one_step_bandit("paper")
     assert greedy == [2, 1]

@@ -66,7 +66,7 @@ def _grid(lo: float = -15.0, hi: float = 15.0, n: int = 5) -> List[float]:
 
 @dataclass
 class TrajectoryConfig:
-    """Target trajectory (SPEC 3). Keys a shape does not use are ignored by it."""
+    """Target trajectory (docs/model.md §3). Keys a shape does not use are ignored by it."""
 
     name: str = "s_curve"  # line | c_curve | s_curve | random
     speed_mps: Optional[float] = 10.0  # line: null = reach end_m at the last slot
@@ -84,7 +84,7 @@ class TrajectoryConfig:
 
 @dataclass
 class KinematicsConfig:
-    """Controlled UAVs' motion (SPEC 2, eq. 1)."""
+    """Controlled UAVs' motion (docs/model.md §2, eq. 1)."""
 
     speed_mps: float = 10.0
     dt_s: float = 1.0
@@ -96,7 +96,7 @@ class KinematicsConfig:
 
 @dataclass
 class InitConfig:
-    """Episode start (SPEC 4)."""
+    """Episode start (docs/model.md §4)."""
 
     mode: str = "ball"  # ball (Fig. 4 default) | distance (Fig. 6)
     radius_m: float = 1000.0
@@ -107,7 +107,7 @@ class InitConfig:
 
 @dataclass
 class NoiseConfig:
-    """Ranging noise (SPEC 5)."""
+    """Ranging noise (docs/model.md §5)."""
 
     model: str = "range_sum"  # [D] range_sum | bistatic | fixed_snr
     k_ref: float = 1.547e-5  # [D] back-solved from Lemma 2 (1.18 m)
@@ -119,7 +119,7 @@ class NoiseConfig:
 
 @dataclass
 class SensingConfig:
-    """Active UAV's transmission (SPEC 2, 5; eqs. 4-6)."""
+    """Active UAV's transmission (docs/model.md §2, §5; eqs. 4-6)."""
 
     power_levels_w: List[float] = field(default_factory=lambda: [0.125, 0.25, 0.5, 1.0])  # [D]
     noise_dbm: float = -95.0
@@ -130,7 +130,7 @@ class SensingConfig:
 
 @dataclass
 class LinkConfig:
-    """Passive-to-BS link (SPEC 7, eqs. 7-12); the environment's own constants are in ``channel``."""
+    """Passive-to-BS link (docs/model.md §7, eqs. 7-12); the environment's own constants are in ``channel``."""
 
     tx_power_w: float = 5.0
     payload_bits: float = 5.0
@@ -140,11 +140,11 @@ class LinkConfig:
 
 @dataclass
 class EnergyConfig:
-    """Flight energy (SPEC 8)."""
+    """Flight energy (docs/model.md §8)."""
 
     include_blade_profile: bool = False
     flight_cap_j: Optional[float] = None  # Fig. 11: 500
-    # Rotary-wing constants of Zeng, Xu, Zhang 2019 (SPEC 8).
+    # Rotary-wing constants of Zeng, Xu, Zhang 2019 (docs/model.md §8).
     induced_power_w: float = 88.63
     hover_induced_velocity_mps: float = 4.03
     parasite_coeff: float = 9.243e-3  # 0.5 d0 rho s A
@@ -155,7 +155,7 @@ class EnergyConfig:
 
 @dataclass
 class ConstraintConfig:
-    """Distance constraints (6e-6f)."""
+    """Distance constraints ((13e)-(13f))."""
 
     l_min_m: float = 100.0
     l_max_m: float = 10000.0
@@ -166,7 +166,7 @@ REWARD_MODES = ("paper", "distance", "distance_improvement")
 
 @dataclass
 class RewardConfig:
-    """Reward (SPEC 9): ``-tracking_cost - violation_penalty * violations - energy_weight * E_tx``.
+    """Reward (docs/model.md §9): ``-tracking_cost - violation_penalty * violations - energy_weight * E_tx``.
 
     ``mode`` picks the tracking cost (m). ``paper`` (default): ``min(error, error_clip_m)``.
     Diagnostics whose optimum is known (close in on the target), never defaults: ``distance``: the
@@ -186,13 +186,13 @@ class RewardConfig:
 
 @dataclass
 class ObsConfig:
-    """Observations (SPEC 10)."""
+    """Observations (docs/model.md §10)."""
 
     include_estimate: bool = False  # extension: the BS's previous estimate relative to the UAV
     include_teammates: bool = False  # extension: the other UAVs' positions relative to the UAV (BS broadcast)
     include_time: bool = False  # extension: slot / V
     # [D] extension: the BS's suggested move (none | move: a one-hot over the UAV's U moves, the
-    # CRLB-greedy planner's pick for the BS's last estimate, ALGORITHMS.md 5; envs/planning.py)
+    # CRLB-greedy planner's pick for the BS's last estimate, docs/methods.md §5; envs/planning.py)
     planner_hint: str = "none"
     planner_hint_passes: int = 2  # coordinate-descent sweeps of the suggestion (as algo.passes)
     position_scale: float = 1.0e-3  # 1/m
@@ -201,11 +201,11 @@ class ObsConfig:
 
 @dataclass
 class LocalizationConfig:
-    """The BS's estimator (SPEC 6; the ``localization`` config group). Keys an estimator does not
+    """The BS's estimator (docs/model.md §6; the ``localization`` config group). Keys an estimator does not
     use are ignored by it. The BS uses the UAVs' reported positions, the range sums and their
     variance model, and its own past estimates; never the true target."""
 
-    name: str = "tswls"  # [D] tswls (the paper) | ml (robust per-slot ML, SPEC 6.5) | tracking (CV filter)
+    name: str = "tswls"  # [D] tswls (the paper) | ml (robust per-slot ML, docs/model.md §6.5) | tracking (CV filter)
     refine_steps: int = 0  # tswls: Gauss-Newton steps after stage 2
     stage2: bool = True  # tswls
     ml_max_steps: int = 3  # ml, tracking: Levenberg-Marquardt steps per candidate
@@ -237,13 +237,13 @@ class EnvConfig:
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     # [D] torch intra-op threads inside reset/step (0 = whatever torch is set to). The env's
     # (E, A) tensors are too small to gain from threads, and on a busy 2-core machine each
-    # OpenMP region of its unary ops (sqrt, exp, cos, ...) stalls for milliseconds (issue 10).
+    # OpenMP region of its unary ops (sqrt, exp, cos, ...) stalls for milliseconds (docs/performance.md).
     step_threads: int = 1
 
 
 @dataclass
 class ChannelConfig:
-    """Air-to-ground channel environment (SPEC 7, Fig. 10). Default [D]: paper X, Y + urban excess."""
+    """Air-to-ground channel environment (docs/model.md §7, Fig. 10). Default [D]: paper X, Y + urban excess."""
 
     name: str = "paper"
     los_x: float = 11.9
@@ -280,7 +280,7 @@ AlgoNode = _algo_node_class()
 
 @dataclass
 class TrainConfig:
-    """The shared off-policy protocol (ALGORITHMS.md 3); presets set the budget."""
+    """The shared off-policy protocol (docs/methods.md §3); presets set the budget."""
 
     total_frames: int = 200_000  # joint transitions collected (one per scenario per slot)
     frames_per_batch: int = 2048  # collected between update rounds
@@ -300,7 +300,7 @@ class TrainConfig:
 
 @dataclass
 class ExperimentConfig:
-    """One of the paper's experiments (EXPERIMENTS.md; ``conf/experiment/``): what the x-axis sweeps,
+    """One of the paper's experiments (docs/experiments.md; ``conf/experiment/``): what the x-axis sweeps,
     whether a trained policy may be evaluated across it (``sweep_mode=evaluate``), and the statistics
     its figure uses. ``name: null`` is a single run, not an experiment."""
 
@@ -326,7 +326,7 @@ class RootConfig:
     num_envs: int = 256  # scenarios stepping together in the training collector
     resume: Optional[str] = None  # a run directory to continue from its last checkpoint
     auto_resume: bool = True  # a run whose directory already holds a checkpoint continues from it (requeued jobs)
-    sweep_mode: str = "retrain"  # [D] retrain | evaluate (EXPERIMENTS.md sweep protocol); presets set it
+    sweep_mode: str = "retrain"  # [D] retrain | evaluate (docs/experiments.md sweep protocol); presets set it
     env: EnvConfig = field(default_factory=EnvConfig)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     algo: AlgoConfig = field(default_factory=lambda: METHOD_CONFIGS[AlgoConfig.name]())  # the chosen method's class
@@ -376,7 +376,7 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
 
 
 def validate_env_config(env: EnvConfig, channel: ChannelConfig, prefix: str = "env") -> None:
-    """Range checks of SPEC's constraints; raises :class:`ConfigError` on the first bad value."""
+    """Range checks of the constraints of docs/model.md §9; raises :class:`ConfigError` on the first bad value."""
     p = prefix
     _check(env.n_passive >= 4, f"{p}.n_passive", env.n_passive, "must be >= 4 (3D TSWLS needs 4 receivers)")
     _check(env.episode_slots >= 1, f"{p}.episode_slots", env.episode_slots, "must be >= 1")

@@ -19,7 +19,7 @@ from uavtrack_rl import CONF_DIR
 #: The directory holding the package (a checkout's root, or site-packages): the training command's
 #: working directory, so ``python -m uavtrack_rl.train`` imports this copy of the package.
 PACKAGE_PARENT = Path(uavtrack_rl.__file__).resolve().parent.parent
-#: Every experiment of ``conf/experiment/`` (EXPERIMENTS.md), in the paper's order.
+#: Every experiment of ``conf/experiment/`` (docs/experiments.md), in the paper's order.
 EXPERIMENTS = tuple(sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
 
 

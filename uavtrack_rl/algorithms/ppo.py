@@ -1,4 +1,4 @@
-"""MAPPO and IPPO from TorchRL's multi-agent PPO pieces (ALGORITHMS.md 2).
+"""MAPPO and IPPO from TorchRL's multi-agent PPO pieces (docs/methods.md §2).
 
 Assembled as TorchRL's ``sota-implementations/multiagent/mappo_ippo.py`` assembles them, with the
 action mask honoured everywhere:

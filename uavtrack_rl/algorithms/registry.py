@@ -1,8 +1,8 @@
-"""One small builder per method (ALGORITHMS.md): policy, exploration, loss, target updater.
+"""One small builder per method (docs/methods.md): policy, exploration, loss, target updater.
 
 Library pieces used as they are: TorchRL's ``QValueModule``, ``VDNMixer``, ``QMixer``, ``QMixerLoss``,
 ``DQNLoss``, ``HardUpdate``/``SoftUpdate``; ``MultiAgentMLP`` and ``EGreedyModule`` with faster
-drop-in evaluations (``StackedMultiAgentMLP``, ``MaskedEGreedyModule``, issue 10). This project adds
+drop-in evaluations (``StackedMultiAgentMLP``, ``MaskedEGreedyModule``; docs/performance.md). This project adds
 the ZD-RL quantile networks, the ZD mixer and the ZD-RL loss, QTRAN's networks and
 loss (``uavtrack_rl.modules`` / ``uavtrack_rl.objectives``) and the scripted reference policies (``uavtrack_rl.algorithms.scripted``).
 
@@ -205,7 +205,7 @@ def build_pursuit(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Al
 
 
 def build_planner(env: UAVTrackingEnv, cfg: AlgoConfig, total_frames: int) -> Algorithm:
-    """The one-step CRLB-greedy planner (ALGORITHMS.md 5): ``algo.oracle``, ``algo.passes``."""
+    """The one-step CRLB-greedy planner (docs/methods.md §5): ``algo.oracle``, ``algo.passes``."""
     return Algorithm("planner", PlannerPolicy(env, oracle=cfg.oracle, passes=cfg.passes))
 
 

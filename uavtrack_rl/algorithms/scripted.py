@@ -1,5 +1,5 @@
 """Reference policies evaluated at the start of every run: ``random``, ``pursuit`` and ``planner``
-(ALGORITHMS.md 5)."""
+(docs/methods.md §5)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class RandomPolicy:
 
 
 class PursuitPolicy:
-    """Scripted pursuit of the BS's previous estimate (issue 3's reference).
+    """Scripted pursuit of the BS's previous estimate (the reference every learned method is measured against).
 
     Each UAV turns toward the estimate within its yaw grid; once within ``circle_factor * L_min``
     horizontally it flies tangentially (circles at about ``L_min``). Its pitch keeps the altitude
@@ -74,7 +74,7 @@ class PursuitPolicy:
 
 
 class PlannerPolicy(CRLBPlanner):
-    """One-step CRLB-greedy model-predictive control (ALGORITHMS.md 5 **[D]**), batched over scenarios.
+    """One-step CRLB-greedy model-predictive control (docs/methods.md §5 **[D]**), batched over scenarios.
 
     Each slot the planner predicts the target at ``s_hat``, the BS's last estimate (root ``estimate``;
     ``oracle=True``: the true next position ``s_{t+1}``, for analysis only), and picks every UAV's

@@ -1,4 +1,4 @@
-"""The one-step CRLB-greedy planner's core (ALGORITHMS.md 5 **[D]**), batched over scenarios.
+"""The one-step CRLB-greedy planner's core (docs/methods.md §5 **[D]**), batched over scenarios.
 
 Two users share it: the ``planner`` reference policy (:class:`~uavtrack_rl.algorithms.scripted.
 PlannerPolicy`, which adds the tensordict interface and the ``oracle`` option) and the env's
@@ -28,7 +28,7 @@ __all__ = ["CRLBPlanner"]
 
 
 def _fisher(jac: list[Tensor], inv_var: Tensor, reduce) -> tuple[Tensor, ...]:
-    """The six distinct entries ``reduce(w g_i g_j)`` of ``J`` (SPEC 6.2) from Jacobian rows ``g`` and
+    """The six distinct entries ``reduce(w g_i g_j)`` of ``J`` (docs/model.md §6.2) from Jacobian rows ``g`` and
     weights ``w = 1 / sigma^2`` of one shape (``reduce`` sums receivers, or keeps one's term)."""
     wj = [inv_var * g for g in jac]
     return tuple(reduce(wj[i] * jac[j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))
@@ -40,9 +40,9 @@ class CRLBPlanner:
 
         ``cost(u_0', ..., u_M') = CRLB(s_hat; u_0', u_1..M', sigma^2) + violation_penalty * n_violated``,
 
-    the CRLB RMSE of SPEC 6.2 (``crlb_rmse``) with the ranging variances of the env's noise model
-    (``range_variance``, SPEC 5) at full power, plus the reward's ``violation_penalty``
-    per violated distance constraint (6e-6f: UAV-target and UAV-UAV distances outside
+    the CRLB RMSE of docs/model.md §6.2 (``crlb_rmse``) with the ranging variances of the env's noise model
+    (``range_variance``, docs/model.md §5) at full power, plus the reward's ``violation_penalty``
+    per violated distance constraint ((13e)-(13f): UAV-target and UAV-UAV distances outside
     ``[l_min_m, l_max_m]``, counted against ``s_hat``). The joint minimum over ``U^A`` moves is
     approximated by coordinate descent: starting from "hold course" (the move keeping the heading
     nearest, pitch nearest 0), the UAVs in turn pick their best move given the others' current
@@ -73,7 +73,7 @@ class CRLBPlanner:
         self.noise, self.sensing, self.constraints = cfg.noise, cfg.sensing, cfg.constraints
         self.penalty = cfg.reward.violation_penalty
         self.n_moves = u = env.n_moves
-        # the env's move tables (its public interface; SPEC 10)
+        # the env's move tables (its public interface; docs/model.md §10)
         self.move_yaw = env.move_yaw_rad  # (U,) rad
         self.move_pitch = env.move_pitch_rad  # (U,) rad
         self.move_speed = env.move_speed_mps  # (U,) m/s, the env's (capped) speed
@@ -101,7 +101,7 @@ class CRLBPlanner:
         return new_pos, new_heading
 
     def crlb(self, geometry: Tensor, target_distance: Tensor, target: Tensor) -> Tensor:
-        """``(E, K)`` m: CRLB RMSE (SPEC 6.2) of ``K`` geometries ``(E, K, A, 3)`` at full power (SPEC 5).
+        """``(E, K)`` m: CRLB RMSE (docs/model.md §6.2) of ``K`` geometries ``(E, K, A, 3)`` at full power (docs/model.md §5).
 
         ``target_distance`` ``(E, K, A)`` holds ``||u_m - target||`` (m), ``target`` is ``(E, 3)``.
         """
@@ -112,7 +112,7 @@ class CRLBPlanner:
         return crlb_rmse(s, flat[:, 0], flat[:, 1:], self._variance(d[:, 0], d[:, 1:])).view(e, k)
 
     def _variance(self, d0: Tensor, dm: Tensor) -> Tensor:
-        """SPEC 5 ranging variances (m^2) at full power, in float64, for active-target ``d0`` and
+        """docs/model.md §5 ranging variances (m^2) at full power, in float64, for active-target ``d0`` and
         passive-target ``dm`` distances (m; ``d0`` one dim fewer than ``dm``, as
         :func:`range_variance` broadcasts)."""
         n = self.noise
@@ -152,14 +152,14 @@ class CRLBPlanner:
         return crlb_from_information([torch.add(o, x, out=x) for o, x in zip(others, mine)]).to(plan_d.dtype)
 
     def _outside(self, distance: Tensor) -> Tensor:
-        """Distance constraint 6e-6f violated: ``distance`` outside ``[l_min_m, l_max_m]`` (bool)."""
+        """Distance constraint (13e)-(13f) violated: ``distance`` outside ``[l_min_m, l_max_m]`` (bool)."""
         c = self.constraints
         return (distance < c.l_min_m) | (distance > c.l_max_m)
 
     def cost(self, geometry: Tensor, target: Tensor) -> Tensor:
         """``(E, K)`` cost of ``K`` candidate geometries ``(E, K, A, 3)`` for the target ``(E, 3)``.
 
-        ``CRLB(target) + violation_penalty * violations`` (SPEC 6.2, 5; 6e-6f: the A UAV-target and
+        ``CRLB(target) + violation_penalty * violations`` (docs/model.md §6.2, §5; (13e)-(13f): the A UAV-target and
         the A (A - 1) / 2 UAV-UAV distances), active UAV at full power. The reference form of what
         :meth:`plan_moves` evaluates incrementally.
         """
@@ -189,7 +189,7 @@ class CRLBPlanner:
 
     def observed_pose(self, observation: Tensor) -> tuple[Tensor, Tensor]:
         """``(E, A, 3)`` m positions and ``(E, A)`` rad headings as the observation reports them
-        (its first five columns, SPEC 10): what the BS and the planner read."""
+        (its first five columns, docs/model.md §10): what the BS and the planner read."""
         return observation[..., :3] / self.scale, torch.atan2(observation[..., 4], observation[..., 3])
 
     # ---------------------------------------------------------------- planning
@@ -220,7 +220,7 @@ class CRLBPlanner:
         costs: list[Tensor] = [None] * a  # the last sweep's (E, U) per UAV
         for _ in range(self.passes):
             for m in range(a):
-                # violations not involving m: the others' target distances and their pairs (6e-6f)
+                # violations not involving m: the others' target distances and their pairs ((13e)-(13f))
                 plan_o = plan.index_select(1, others[m])  # (E, A - 1, 3)
                 fixed = (self._outside(plan_d.index_select(1, others[m])).sum(-1)
                          + self._outside(distance(plan_o.index_select(1, i), plan_o.index_select(1, j))).sum(-1))

@@ -1,4 +1,4 @@
-"""The batched TorchRL environment of the paper's section II (SPEC.md).
+"""The batched TorchRL environment of the paper's section II (docs/model.md).
 
 One controlled *active* UAV (index 0: transmits, picks power, yaw, pitch) and ``n_passive`` passive
 UAVs (receive the echo, pick yaw and pitch) track a target whose path is scripted. Each slot the BS
@@ -82,7 +82,7 @@ class Measurement(NamedTuple):
 class UAVTrackingEnv(EnvBase):
     """Cooperative multi-UAV 3D target tracking, batched over ``num_envs`` scenarios.
 
-    Spec layout (SPEC 10), with E = ``num_envs``, A = ``1 + n_passive``, U = the active UAV's joint
+    Spec layout (docs/model.md §10), with E = ``num_envs``, A = ``1 + n_passive``, U = the active UAV's joint
     (power, yaw, pitch) action count:
 
     - ``("agents", "observation")`` ``(E, A, obs_dim)``: scaled position, ``cos/sin`` heading, scaled
@@ -131,13 +131,13 @@ class UAVTrackingEnv(EnvBase):
                       parasite_coeff=en.parasite_coeff, weight_n=en.weight_n,
                       blade_profile_power_w=en.blade_profile_power_w, tip_speed_mps=en.tip_speed_mps)
         commanded = torch.full_like(self._pitch_grid, kin.speed_mps)
-        self._speed_by_pitch = commanded if en.flight_cap_j is None else capped_speed(  # SPEC 8 [D]
+        self._speed_by_pitch = commanded if en.flight_cap_j is None else capped_speed(  # docs/model.md §8 [D]
             commanded, self._pitch_grid, kin.dt_s, en.flight_cap_j, include_blade_profile=en.include_blade_profile,
             **consts)
         self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
                                                 include_blade_profile=en.include_blade_profile, **consts)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
-        # Per-action tables (SPEC 10: action = power index * n_moves + move, move = yaw index * n_pitch
+        # Per-action tables (docs/model.md §10: action = power index * n_moves + move, move = yaw index * n_pitch
         # + pitch index; a passive UAV's action is read as its move, action % n_moves): one gather
         # per quantity in the step instead of integer divisions (an int64 % over (E, A) alone cost
         # about 0.1 ms of a 5.6 ms step at E = 4096) and advanced indexing.
@@ -212,7 +212,7 @@ class UAVTrackingEnv(EnvBase):
     # ------------------------------------------- what planners and scripted policies read
     # The env's own tables (shared, not copies: read them, never write them). A UAV's move is
     # ``yaw index * n_pitch + pitch index`` in ``[0, n_moves)``; the active UAV's action is
-    # ``power index * n_moves + move`` (SPEC 10).
+    # ``power index * n_moves + move`` (docs/model.md §10).
     @property
     def yaw_grid_rad(self) -> Tensor:
         """``(n_yaw,)`` the yaw grid (rad): a heading change or an absolute heading (``kinematics.yaw_mode``)."""
@@ -242,7 +242,7 @@ class UAVTrackingEnv(EnvBase):
     @property
     def move_speed_mps(self) -> Tensor:
         """``(n_moves,)`` the speed each move flies (m/s): the commanded speed, or below it under
-        ``energy.flight_cap_j`` (SPEC 8)."""
+        ``energy.flight_cap_j`` (docs/model.md §8)."""
         return self._speed_by_action[: self.n_moves]
 
     @property
@@ -265,7 +265,7 @@ class UAVTrackingEnv(EnvBase):
 
     # ---------------------------------------------------------------- physics
     def _trajectories(self, n: int) -> Tensor:
-        """``(n, V+1, 3)`` target paths for ``n`` new episodes (SPEC 3)."""
+        """``(n, V+1, 3)`` target paths for ``n`` new episodes (docs/model.md §3)."""
         t = self.cfg.trajectory
         common = dict(dt_s=self.cfg.kinematics.dt_s, device=self.device, dtype=self.dtype)
         offset = None
@@ -288,7 +288,7 @@ class UAVTrackingEnv(EnvBase):
 
     def _measure(self, uav_pos: Tensor, target: Tensor, power_w: Tensor, previous: Tensor | None,
                  target_distance: Tensor) -> Measurement:
-        """One sensing slot (SPEC 5-7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB.
+        """One sensing slot (docs/model.md §5-§7) for ``n`` scenarios: echo ranges, BS link, TSWLS, CRLB.
 
         ``target_distance`` is ``(n, A)`` ``||u_m - s||`` (active first).
         """
@@ -296,7 +296,7 @@ class UAVTrackingEnv(EnvBase):
         active, passive = uav_pos[:, 0], uav_pos[:, 1:]
         d0, dm = target_distance[:, 0], target_distance[:, 1:]  # (n,), (n, M)
         noise, sensing = cfg.noise, cfg.sensing
-        variance, snr_db = range_variance(  # SPEC 5
+        variance, snr_db = range_variance(  # docs/model.md §5
             noise.model, power_w, d0, dm, k_ref=noise.k_ref, p_ref_w=noise.p_ref_w,
             bandwidth_hz=sensing.bandwidth_hz, processing_gain=noise.processing_gain,
             fixed_snr_db=noise.fixed_snr_db, noise_dbm=sensing.noise_dbm,
@@ -306,7 +306,7 @@ class UAVTrackingEnv(EnvBase):
             true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
         _, tx_energy = transmit_energy(power_w, torch.exp(snr_db * _DB_TO_NEPER), payload_bits=sensing.payload_bits,
                                        bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
-        link = bs_link(  # SPEC 7, eqs. 7-12
+        link = bs_link(  # docs/model.md §7, eqs. 7-12
             passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,
             eta_los_db=ch.eta_los_db, eta_nlos_db=ch.eta_nlos_db, mu_los=ch.mu_los, mu_nlos=ch.mu_nlos,
             carrier_hz=cfg.link.carrier_hz, shadow_var_los_db2=ch.shadow_var_los_db2,
@@ -328,7 +328,7 @@ class UAVTrackingEnv(EnvBase):
 
     def _localize(self, active: Tensor, passive: Tensor, range_sums: Tensor, bs_variance: Tensor,
                   previous: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """The BS's estimate (SPEC 6, ``localization.name``) for ``n`` scenarios.
+        """The BS's estimate (docs/model.md §6, ``localization.name``) for ``n`` scenarios.
 
         ``previous`` is None at a reset (the measured rows start an episode), else the previous
         estimate of every scenario. The estimators see only what the BS receives; ``target``
@@ -350,7 +350,7 @@ class UAVTrackingEnv(EnvBase):
         prior = dict(initial_speed_std_mps=loc.initial_speed_std_mps, max_position_std_m=loc.max_position_std_m)
         bound = dict(transmitter=active, receivers=passive, range_variances=bs_variance)
         dt = self.cfg.kinematics.dt_s
-        if previous is None:  # a new track from the robust per-slot estimate (SPEC 6.5)
+        if previous is None:  # a new track from the robust per-slot estimate (docs/model.md §6.5)
             per = ml_localize(active, passive, range_sums, bs_variance, **ml)
             track = init_track(per.position, per.fisher, **prior)
             position, failed = per.position, per.failed
@@ -364,7 +364,7 @@ class UAVTrackingEnv(EnvBase):
         return position, failed, track.pack(), pcrlb.pack()
 
     def _observation(self) -> Tensor:
-        """``(E, A, obs_dim)`` per-agent observations (SPEC 10) from the state buffers.
+        """``(E, A, obs_dim)`` per-agent observations (docs/model.md §10) from the state buffers.
 
         Columns: scaled position (3), ``cos``/``sin`` heading (2), scaled range sum (0 for the
         active UAV), then the optional scaled estimate offset (3), teammates' offsets (3 (A-1)) and
@@ -404,7 +404,7 @@ class UAVTrackingEnv(EnvBase):
         return out
 
     def _violations(self, target_distance: Tensor) -> Tensor:
-        """``(E,)`` number of violated distance constraints (6e-6f) this slot."""
+        """``(E,)`` number of violated distance constraints ((13e)-(13f)) this slot."""
         c, pos = self.cfg.constraints, self._uav_pos
         # All A(A-1)/2 pairs as A-1 shifted differences (cheaper than gathering pair indices), per coordinate.
         coords = pos.permute(2, 0, 1)  # (3, E, A), a view
@@ -457,7 +457,7 @@ class UAVTrackingEnv(EnvBase):
                 path[:, 0], self.n_agents, mode=init.mode, radius_m=init.radius_m,
                 distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
                 min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
-            # Slot 0 is sensed at full power so the BS has a first estimate (SPEC 6.4 fallback).
+            # Slot 0 is sensed at full power so the BS has a first estimate (docs/model.md §6.4 fallback).
             full_power, start_d = self._power_levels[-1].expand(idx.numel()), distance(pos, path[:, :1])
             meas = self._measure(pos, path[:, 0], full_power, None, start_d)
             # Out-of-place writes: tensors handed out by earlier steps must not change.
@@ -489,7 +489,7 @@ class UAVTrackingEnv(EnvBase):
         action = tensordict.get(("agents", "action")).long()
         if cfg.reward.mode == "distance_improvement":  # the diagnostic reward needs the slot's start
             start_distance = distance(self._uav_pos, self._current_target().unsqueeze(1)).mean(-1)
-        flat = action.reshape(-1)  # power is the slowest digit (SPEC 10), moot for the passive UAVs
+        flat = action.reshape(-1)  # power is the slowest digit (docs/model.md §10), moot for the passive UAVs
         yaw, pitch, speed, flight_j = (table.index_select(0, flat).view(action.shape) for table in (
             self._yaw_by_action, self._pitch_by_action, self._speed_by_action, self._flight_j_by_action))
         power_w = self._power_by_action.index_select(0, action[:, 0])
@@ -504,16 +504,16 @@ class UAVTrackingEnv(EnvBase):
         self._estimate = meas.estimate
         self._range_sums = meas.range_sums
         self._last = meas
-        # (6e-6f) distance constraints plus (6a) E <= E_max (which never binds: SPEC 5).
+        # ((13e)-(13f)) distance constraints plus (6a) E <= E_max (which never binds: docs/model.md §5).
         violations = self._violations(target_distance) + (meas.transmit_energy > cfg.sensing.e_max_j)
         rw = cfg.reward
         if rw.mode == "paper":
-            tracking_cost = meas.error.clamp_max(rw.error_clip_m)  # SPEC 9
+            tracking_cost = meas.error.clamp_max(rw.error_clip_m)  # docs/model.md §9
         elif rw.mode == "distance":  # [D] diagnostic: mean UAV-target distance (m)
             tracking_cost = target_distance.mean(-1)
         else:  # [D] diagnostic "distance_improvement": minus its one-slot decrease (m)
             tracking_cost = target_distance.mean(-1) - start_distance
         reward = (-tracking_cost - rw.violation_penalty * violations
-                  - rw.energy_weight * meas.transmit_energy)  # SPEC 9
+                  - rw.energy_weight * meas.transmit_energy)  # docs/model.md §9
         terminated = (violations > 0) if rw.terminate_on_violation else torch.zeros_like(violations, dtype=torch.bool)
         return self._output(meas, target, violations, clipped.sum(-1), flight_j, reward, terminated.unsqueeze(-1))

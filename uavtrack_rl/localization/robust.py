@@ -1,4 +1,4 @@
-"""Robust per-slot maximum-likelihood localisation at the BS (SPEC 6.5; beside TSWLS, SPEC 6.1).
+"""Robust per-slot maximum-likelihood localisation at the BS (docs/model.md §6.5; beside TSWLS, docs/model.md §6.1).
 
 Model (eq. 2): ``r_hat_m = r_m(s) + n_m`` with ``r_m(s) = ||s - u_0|| + ||s - u_m||`` and
 independent ``n_m ~ N(0, sigma_m^2)``. The maximum-likelihood (ML) estimate minimises the weighted
@@ -7,9 +7,9 @@ residual
     ``C(s) = sum_m (r_hat_m - r_m(s))^2 / sigma_m^2``,
 
 whose value at the minimum is, to first order, chi-square distributed with ``M - 3`` degrees of
-freedom. TSWLS (SPEC 6.1) is a closed-form approximation of this minimiser that is efficient at small
+freedom. TSWLS (docs/model.md §6.1) is a closed-form approximation of this minimiser that is efficient at small
 noise; at the paper's noise (``sigma / r`` up to about 4e-3) and in the geometries policies fly it is
-not (issue 11): its linearisation leaves tens of metres in thin geometries, and with ``M = 4`` the
+not (docs/model.md §6.5): its linearisation leaves tens of metres in thin geometries, and with ``M = 4`` the
 range-sum ellipsoids, which share the focus ``u_0``, often intersect twice, so that ``C`` has a second
 minimum hundreds of metres away with an equally small (sometimes smaller) residual. `ml_localize`:
 
@@ -18,7 +18,7 @@ minimum hundreds of metres away with an equally small (sometimes smaller) residu
    prediction instead).
 2. *Refinement*: ``max_steps`` Levenberg-Marquardt steps on ``C`` from each candidate,
    ``(N + lambda diag(N)) delta = J^T W res`` with ``N = J^T W J``, ``W = diag(1 / sigma_m^2)``
-   and Jacobian rows ``g_m`` (SPEC 6.2). A step is kept only where it lowers ``C`` (divergence
+   and Jacobian rows ``g_m`` (docs/model.md §6.2). A step is kept only where it lowers ``C`` (divergence
    check: otherwise ``lambda`` grows tenfold, and shrinks tenfold after a kept step); a candidate
    has *converged* when its last Gauss-Newton step, estimated as ``(1 + lambda) |delta|``, is
    shorter than ``step_tol_m``.
@@ -27,7 +27,7 @@ minimum hundreds of metres away with an equally small (sometimes smaller) residu
    (the motion term only with a previous estimate): it settles the two-minimum ambiguity toward the
    branch the target is on, which the residual alone cannot (both minima fit the reports). If no
    candidate passes the gate, the smallest score over all, flagged.
-5. *Flags* (``failed``, SPEC 6.4): no candidate passes the gate, the UAVs are (nearly) coplanar
+5. *Flags* (``failed``, docs/model.md §6.4): no candidate passes the gate, the UAVs are (nearly) coplanar
    (the TSWLS stage-1 condition estimate exceeds ``cond_max``: the mirror image of the target
    through the UAVs' plane then fits the reports as well), the Fisher information at the estimate
    is singular (the target is not observable), or the input is not finite. The estimate of a
@@ -124,7 +124,7 @@ def chi_square_quantile(prob: float, dof: int) -> float:
 
 
 class ReceiverFrame(NamedTuple):
-    """Per-receiver data in the transmitter-centred frame, each ``(M, E)`` (SPEC 6.1).
+    """Per-receiver data in the transmitter-centred frame, each ``(M, E)`` (docs/model.md §6.1).
 
     ``p``: m, the coordinates of ``u'_m = u_m - u_0``; ``r``: m, ``r_hat_m``; ``inv_var``: m^-2,
     ``1 / sigma_m^2``; ``origin``: ``(E, 3)`` m, ``u_0`` (non-finite entries replaced by 0).
@@ -155,7 +155,7 @@ class _Fit(NamedTuple):
 
 
 def _fit(frame: ReceiverFrame, pos: Tensor) -> _Fit:
-    """Residuals and Jacobian at ``pos`` ``(3, E)`` (transmitter frame), eq. 2 and SPEC 6.2."""
+    """Residuals and Jacobian at ``pos`` ``(3, E)`` (transmitter frame), eq. 2 and docs/model.md §6.2."""
     d0_sq = (pos * pos).sum(dim=0).clamp_min(MIN_DISTANCE_M**2)
     d0_inv = d0_sq.rsqrt()
     off = [pos[i] - frame.p[i] for i in range(3)]  # s' - u'_m
@@ -163,13 +163,13 @@ def _fit(frame: ReceiverFrame, pos: Tensor) -> _Fit:
     dm_inv = dm_sq.clamp_min_(MIN_DISTANCE_M**2).rsqrt()
     residual = frame.r - dm_sq * dm_inv - d0_sq * d0_inv  # r_hat_m - r_m(s), eq. 2
     cost = wdot(residual * frame.inv_var, residual)
-    # g_m = (s - u_0)/||s - u_0|| + (s - u_m)/||s - u_m|| (SPEC 6.2)
+    # g_m = (s - u_0)/||s - u_0|| + (s - u_m)/||s - u_m|| (docs/model.md §6.2)
     jac = tuple(torch.addcmul(off[i] * dm_inv, pos[i], d0_inv) for i in range(3))
     return _Fit(cost, residual, jac)
 
 
 def _normal(frame: ReceiverFrame, jac: tuple[Tensor, Tensor, Tensor]) -> tuple[Sym3, list[Tensor]]:
-    """``J^T W J`` (the Fisher information, SPEC 6.2) and the weighted rows ``W g``."""
+    """``J^T W J`` (the Fisher information, docs/model.md §6.2) and the weighted rows ``W g``."""
     wj = [frame.inv_var * g for g in jac]
     info = Sym3(wdot(wj[0], jac[0]), wdot(wj[0], jac[1]), wdot(wj[0], jac[2]),
                 wdot(wj[1], jac[1]), wdot(wj[1], jac[2]), wdot(wj[2], jac[2]))
@@ -255,7 +255,7 @@ def levenberg_marquardt(frame: ReceiverFrame, start: Tensor, steps: int, *,
 
 def fisher_at(frame: ReceiverFrame, position: Tensor) -> tuple[Sym3, Tensor]:
     """Fisher information ``J = sum_m g_m g_m^T / sigma_m^2`` at ``position`` ``(3, E)``
-    (transmitter frame; SPEC 6.2) and ``C`` there."""
+    (transmitter frame; docs/model.md §6.2) and ``C`` there."""
     fit = _fit(frame, position)
     return _normal(frame, fit.jac)[0], fit.cost
 
@@ -299,7 +299,7 @@ def ml_localize(
     compute_dtype: torch.dtype | None = torch.float64,
     refine_dtype: torch.dtype | None = None,
 ) -> RobustResult:
-    """Robust ML localisation from bistatic range sums (module docstring; SPEC 6.5).
+    """Robust ML localisation from bistatic range sums (module docstring; docs/model.md §6.5).
 
     Args:
         transmitter: ``(E, 3)`` m, the active UAV ``u_0``.

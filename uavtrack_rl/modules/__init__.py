@@ -1,4 +1,4 @@
-"""Learning modules: per-agent quantile networks, the ZD mixer (ALGORITHMS.md 1), QTRAN's networks (2),
+"""Learning modules: per-agent quantile networks, the ZD mixer (docs/methods.md §1), QTRAN's networks (2),
 the generic greedy / epsilon-greedy Q policies and masked epsilon-greedy exploration."""
 
 from uavtrack_rl.modules.agent_mlp import StackedMultiAgentMLP

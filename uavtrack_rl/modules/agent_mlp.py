@@ -1,4 +1,4 @@
-"""TorchRL's ``MultiAgentMLP`` evaluated without ``vmap`` (issue 10): one batched matmul per layer.
+"""TorchRL's ``MultiAgentMLP`` evaluated without ``vmap``: one batched matmul per layer.
 
 ``MultiAgentMLP(centralized=False, share_params=False)`` keeps one parameter set per agent, stacked
 along a leading agent dim (``params["0"]["weight"]`` is ``(A, out, in)``), and evaluates it with

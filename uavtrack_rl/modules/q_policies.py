@@ -34,7 +34,7 @@ def make_agents_action_spec(
     """A Composite action spec with the agent group, as QValueModule and EGreedyModule need it.
 
     The group Composite has shape ``(*batch_shape, A)`` so that exploration draws one coin per
-    agent, not one per scenario (ALGORITHMS.md 5).
+    agent, not one per scenario (docs/methods.md §7).
 
     Args:
         n_agents: number of agents ``A``.

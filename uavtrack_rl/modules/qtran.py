@@ -1,4 +1,4 @@
-"""QTRAN-base networks (Son et al. 2019; ALGORITHMS.md 2): utilities, ``Q_jt(s, u)`` and ``V_jt(s)``.
+"""QTRAN-base networks (Son et al. 2019; docs/methods.md §2): utilities, ``Q_jt(s, u)`` and ``V_jt(s)``.
 
 QTRAN factorises a joint action value ``Q_jt(s, u)`` into per-agent utilities ``Q_m(o_m, u_m)``
 whose sum, corrected by a state value ``V_jt(s)``, must equal ``Q_jt`` at the greedy joint action

@@ -3,7 +3,7 @@
 Agent ``m`` owns a network ``Z_{omega_m}(o_m, a, tau_i)`` that returns, for every action ``a`` of
 its (padded) action set, the values of ``N`` quantiles of its return distribution at the fixed
 fractions ``tau_1..tau_N`` (eq. 15). The paper feeds ``tau_i`` to the network as an input; with a
-fixed grid a ``U x N`` output head is the equivalent, cheaper form (ALGORITHMS.md 1, **[D]**).
+fixed grid a ``U x N`` output head is the equivalent, cheaper form (docs/methods.md §1, **[D]**).
 
 Shapes: ``B`` batch (any number of leading dims), ``A`` agents, ``U`` padded actions, ``N``
 quantiles, ``obs_dim`` per-agent observation size.

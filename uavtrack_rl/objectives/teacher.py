@@ -1,4 +1,4 @@
-"""A teacher's large-margin loss beside a value-based method's own loss (``algo.teacher``, issue 8).
+"""A teacher's large-margin loss beside a value-based method's own loss (``algo.teacher``; docs/methods.md §6).
 
 DQfD's supervised term (Hester et al. 2018, eq. 2) on every UAV's values,
 

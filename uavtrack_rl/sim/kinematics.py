@@ -43,7 +43,7 @@ def distance(a: Tensor, b: Tensor, dim: int = -1) -> Tensor:
     """Euclidean distance (m) over the coordinate axis ``dim`` (size 3), broadcasting ``a`` against
     ``b``: ``sqrt`` of a sum of squares one coordinate at a time (cheaper than ``norm`` here: a
     broadcast over a size-3 inner dim is about twice as slow on CPU at E = 4096). The env's distances
-    (constraints 6e-6f, the error) and the planner's UAV-UAV distances use it, so both count
+    (constraints (13e)-(13f), the error) and the planner's UAV-UAV distances use it, so both count
     violations alike; the values do not depend on which axis holds the coordinates."""
     sq = [(a.select(dim, i) - b.select(dim, i)).square_() for i in range(3)]
     return (sq[0] + sq[1]).add_(sq[2]).sqrt_()

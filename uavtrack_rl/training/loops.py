@@ -1,4 +1,4 @@
-"""The two ways a method turns collected batches into gradient updates (ALGORITHMS.md 2-3).
+"""The two ways a method turns collected batches into gradient updates (docs/methods.md §2-§3).
 
 The protocol (:class:`uavtrack_rl.training.Trainer`) owns the env, the collector, the counters, the
 evaluation schedule, logging, checkpoints and ``results.json``; it hands every collected batch
@@ -97,7 +97,7 @@ class _Loop:
 
 
 class OffPolicyLoop(_Loop):
-    """Replay, sampled updates, target-network updates and epsilon annealing (ALGORITHMS.md 3)."""
+    """Replay, sampled updates, target-network updates and epsilon annealing (docs/methods.md §3)."""
 
     def __init__(self, algo: Algorithm, optimizer: torch.optim.Optimizer, cfg: Any, counters: dict[str, int],
                  device: torch.device):
@@ -179,7 +179,7 @@ class OnPolicyLoop(_Loop):
     """GAE on the batch just collected, then ``algo.ppo_epochs`` passes of shuffled minibatches.
 
     GAE cuts each trajectory at ``done`` and stops bootstrapping only at ``terminated``: at the
-    V-slot time limit (a truncation) the advantage bootstraps from ``V(s')`` (ALGORITHMS.md 2, 7).
+    V-slot time limit (a truncation) the advantage bootstraps from ``V(s')`` (docs/methods.md §2, §7).
     Rewards go through :func:`learning_rewards` first (``algo.reward_scale`` scales the value target).
     """
 

@@ -1,4 +1,4 @@
-"""Scenarios of a trained policy: evaluation away from the training scenario (EXPERIMENTS.md).
+"""Scenarios of a trained policy: evaluation away from the training scenario (docs/experiments.md).
 
 One code path serves the evaluation command (``python -m uavtrack_rl.evaluate RUN_DIR key=value``)
 and the experiments' ``sweep_mode``:
@@ -46,7 +46,7 @@ from uavtrack_rl.config import (
 from uavtrack_rl.envs import UAVTrackingEnv, make_env
 from uavtrack_rl.training.evaluation import evaluate
 
-#: Reference policies evaluated beside every learned one, in this order (ALGORITHMS.md 5).
+#: Reference policies evaluated beside every learned one, in this order (docs/methods.md §5).
 REFERENCE_NAMES = ("random", "pursuit", "planner")
 #: Config groups an override may switch, and the node their YAML is merged onto (the run's own).
 SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.localization"}

@@ -1,4 +1,4 @@
-"""The training protocol shared by every method (ALGORITHMS.md 3-4), plus scripted runs.
+"""The training protocol shared by every method (docs/methods.md §3-§4), plus scripted runs.
 
 Library pieces: TorchRL ``Collector`` over the vectorised env, TorchRL ``TensorboardLogger``, the
 methods' own TorchRL losses, tqdm. What this file adds: the protocol written once (config
@@ -143,7 +143,7 @@ class Trainer:
         return metrics
 
     def reference_policies(self) -> None:
-        """Random, pursuit and planner (ALGORITHMS.md 5) on the evaluation scenarios (once per run); the
+        """Random, pursuit and planner (docs/methods.md §5) on the evaluation scenarios (once per run); the
         planner is the evaluation env's own suggestion where it carries the same one."""
         for name, policy in (("random", RandomPolicy(self.eval_env)), ("pursuit", PursuitPolicy(self.eval_env)),
                              ("planner", estimate_planner(self.eval_env))):
