@@ -228,7 +228,8 @@ def test_fig05_evaluate_trains_once_per_method_and_seed_and_matches_retrain(smok
     points = {}
     for mode, multirun in (("evaluate", smoke_root / "fig05_speed"), ("retrain", fig05_retrain)):
         draw("fig05_speed", multirun, tmp_path / mode)
-        points[mode] = sorted((r["series"], float(r["x"])) for r in _rows(tmp_path / mode / "fig05_speed.csv"))
+        points[mode] = sorted((r["series"], float(r["x"])) for r in _rows(tmp_path / mode / "fig05_speed.csv")
+                              if r["kind"] != "setting")
     # 2 methods + 3 references (random, pursuit, planner), at 2 speeds each
     assert points["evaluate"] == points["retrain"] and len(points["evaluate"]) == 5 * 2
     # the nominal point of evaluate and the same training of retrain see the same scenarios: equal references
