@@ -138,6 +138,24 @@ def test_quantile_huber_loss_gradient_is_the_quantile_regression_weight():
     torch.testing.assert_close(pred.grad, -taus.unsqueeze(0))
 
 
+@pytest.mark.parametrize("n", [2, 8])
+def test_the_paper_grids_top_atom_is_only_ever_pushed_up(n):
+    """With the paper's grid ``tau_N = 1`` the top atom's weight ``|1 - 1{u < 0}|`` is 0 whenever a
+    target sample lies below it: its gradient is never positive, so descent can only raise it (it
+    regresses on the targets' maximum). The midpoint grid's top atom is pushed both ways."""
+    g = torch.Generator().manual_seed(0)
+    pred = (torch.randn(4096, n, generator=g) * 5).requires_grad_(True)
+    target = torch.randn(4096, n, generator=g) * 5
+    quantile_huber_loss(pred, target, quantile_fractions(n, "paper"), 1.0, reduction="sum").backward()
+    top = pred.grad[:, -1]
+    assert (top <= 0).all() and (top < 0).any()  # one-sided: only upward steps
+    above_every_target = pred.detach()[:, -1] > target.max(-1).values
+    assert (top[above_every_target] == 0).all() and above_every_target.any()  # nothing pulls it down
+    pred.grad = None
+    quantile_huber_loss(pred, target, quantile_fractions(n, "midpoint"), 1.0, reduction="sum").backward()
+    assert (pred.grad[:, -1] > 0).any() and (pred.grad[:, -1] < 0).any()
+
+
 # --- the ZD mixer (eq. 17) ------------------------------------------------------------------
 
 
