@@ -50,12 +50,7 @@ def draw_all(root, out, log=print) -> tuple[dict, dict]:
             log(f"{name}: {len(own)} multiruns under {root}; drawing the newest, {source}")
         elif not own:
             log(f"{name}: drawn from {source} (the same runs)")
-        try:
-            drawn[name] = draw(name, source, out)
-            log(f"{name}: wrote {', '.join(p.name for p in drawn[name])}")
-        except MultirunError as err:
-            failed[name] = str(err)
-            log(str(err))
+        _draw_one(name, lambda: draw(name, source, out), drawn, failed, log)
     return drawn, failed
 
 
@@ -71,10 +66,15 @@ def redraw_all(folder, out, log=print) -> tuple[dict, dict]:
             failed[name] = f"{name}: no {path}"
             log(failed[name])
             continue
-        try:
-            drawn[name] = redraw_from_csv(name, path, out)
-            log(f"{name}: wrote {', '.join(p.name for p in drawn[name])}")
-        except MultirunError as err:
-            failed[name] = str(err)
-            log(str(err))
+        _draw_one(name, lambda: redraw_from_csv(name, path, out), drawn, failed, log)
     return drawn, failed
+
+
+def _draw_one(name, make, drawn: dict, failed: dict, log) -> None:
+    """``drawn[name] = make()``, or the one-line reason in ``failed[name]``; logs either."""
+    try:
+        drawn[name] = make()
+        log(f"{name}: wrote {', '.join(p.name for p in drawn[name])}")
+    except MultirunError as err:
+        failed[name] = str(err)
+        log(str(err))
