@@ -314,7 +314,7 @@ class OnnxTeamPolicy:
                              f"{env.obs_dim}, {env.n_agents} UAVs")
         options = ort.SessionOptions()
         options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
-        self.sessions = [ort.InferenceSession(str(models_dir / a["onnx"]), options,
+        self.ort_sessions = [ort.InferenceSession(str(models_dir / a["onnx"]), options,
                                               providers=["CPUExecutionProvider"]) for a in self.spec["agents"]]
         self.n_actions = [a["n_actions"] for a in self.spec["agents"]]
 
@@ -322,8 +322,8 @@ class OnnxTeamPolicy:
         """``(N, A, obs_dim)`` and the env's padded mask ``(N, A, U)`` -> ``(N, A)`` int64 actions."""
         obs, msk = observation.detach().cpu().float().numpy(), mask.detach().cpu().numpy()
         cols = []
-        for m, (session, n) in enumerate(zip(self.sessions, self.n_actions)):
-            action, = session.run(["action"], {"observation": obs[:, m], "action_mask": msk[:, m, :n]})
+        for m, (ort_session, n) in enumerate(zip(self.ort_sessions, self.n_actions)):
+            action, = ort_session.run(["action"], {"observation": obs[:, m], "action_mask": msk[:, m, :n]})
             cols.append(torch.from_numpy(action))
         return torch.stack(cols, dim=-1).to(observation.device)
 
