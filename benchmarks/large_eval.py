@@ -11,6 +11,11 @@ pursuit's with a paired interval (the same resampled scenarios for both). Runs m
 parent directory and their name without its seed suffix (``row/zdrl_s0`` -> ``row/zdrl``; one
 configuration, several seeds): the group's mean and range over seeds.
 
+Beside random, pursuit and the planner it evaluates the best open-loop fixed-move policy
+(:class:`~uavtrack_rl.algorithms.FixedMovePolicy`: the active UAV's move at full power and one
+move shared by the passive UAVs, ``n_moves ** 2`` pairs), chosen on ``--selection-episodes``
+training scenarios (``--selection-seed``, not the evaluation's) and judged on the large set.
+
 ``--agreement`` adds each run's share of UAV decisions that equal the planner's in the states its
 own greedy policy visits (``algo.teacher=planner``'s imitation, or any run's). Run:
 ``python benchmarks/large_eval.py RUN_DIR... [--episodes 8192] [--seed 777] [--spread] [--agreement]``.
@@ -29,7 +34,7 @@ from statistics import mean
 
 import torch
 
-from uavtrack_rl.algorithms import build_algorithm
+from uavtrack_rl.algorithms import FixedMovePolicy, build_algorithm, fixed_move_errors
 from uavtrack_rl.algorithms.configs import method_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.evaluate import load_policy_factory
@@ -98,6 +103,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=8192)
     parser.add_argument("--seed", type=int, default=777)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--selection-episodes", type=int, default=256,
+                        help="training scenarios the fixed-move pair is chosen on (0: no fixed-move reference)")
+    parser.add_argument("--selection-seed", type=int, default=4242)
     parser.add_argument("--spread", action="store_true", help="also the references on 12 sets of 128 scenarios")
     parser.add_argument("--agreement", action="store_true",
                         help="also each run's share of UAV decisions equal to the planner's on its own states")
@@ -110,6 +118,18 @@ def main() -> None:
     errors = {name: scenario_errors(reference(name, env), env, args.seed) for name in REFERENCE_NAMES}
     pursuit = errors["pursuit"]
     result: dict = {"episodes": args.episodes, "seed": args.seed, "policies": {}}
+    if args.selection_episodes:
+        table = fixed_move_errors(make_env(cfg, num_envs=args.selection_episodes, seed=args.selection_seed),
+                                  args.selection_seed)
+        active, passive = divmod(int(table.argmin()), table.shape[1])
+        name = f"fixed_move ({active}, {passive})"
+        errors[name] = scenario_errors(FixedMovePolicy(env, active, passive), env, args.seed)
+        result["fixed_move"] = {"active_move": active, "passive_move": passive,
+                                "selection_error_m": table.min().item(), "selection_range_m":
+                                [table.min().item(), table.max().item()], "selection_episodes": args.selection_episodes}
+        print(f"fixed moves on {args.selection_episodes} training scenarios (seed {args.selection_seed}): "
+              f"{table.min():.2f}-{table.max():.2f} m over {table.numel()} pairs; best (active {active}, "
+              f"passive {passive})")
     print(f"{args.episodes} scenarios (seed {args.seed}); mean error (m) [95 % interval], ratio to pursuit [paired]")
 
     def report(name: str, per_scenario: torch.Tensor) -> float:

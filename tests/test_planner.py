@@ -8,7 +8,8 @@ import math
 import pytest
 import torch
 
-from uavtrack_rl.algorithms import PlannerPolicy, PursuitPolicy, SuggestedMovePolicy
+from uavtrack_rl.algorithms import (FixedMovePolicy, PlannerPolicy, PursuitPolicy, SuggestedMovePolicy,
+                                   fixed_move_errors)
 from uavtrack_rl.config import ConfigError
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.training import RESULTS, Trainer
@@ -245,3 +246,30 @@ def test_default_reward_is_the_paper_reward_bit_for_bit():
 def test_reward_mode_config_error():
     with pytest.raises(ConfigError, match="env.reward.mode"):
         _env(2, ["env.reward.mode=closeness"])
+
+
+# --- the open-loop fixed-move family ---------------------------------------------------------------
+def test_fixed_move_policy_flies_one_move_per_uav_the_active_one_at_full_power():
+    env = _env(8)
+    level = env.cfg.kinematics.pitch_grid_deg.index(0.0)  # pitch 0 in the middle of the grid
+    straight = env.cfg.kinematics.yaw_grid_deg.index(0.0) * len(env.cfg.kinematics.pitch_grid_deg) + level
+    rollout = env.rollout(env.cfg.episode_slots, FixedMovePolicy(env, 3, straight), break_when_any_done=False)
+    action = rollout["agents", "action"]
+    full = (len(env.cfg.sensing.power_levels_w) - 1) * env.n_moves
+    assert (action[..., 0] == full + 3).all() and (action[..., 1:] == straight).all()
+    # the passive UAVs fly straight and level: their altitude never changes, their heading neither
+    obs = rollout["next", "agents", "observation"][..., 1:, :]
+    start = rollout["agents", "observation"][:, :1, 1:, :]
+    torch.testing.assert_close(obs[..., 2], start[..., 2].expand_as(obs[..., 2]))
+    torch.testing.assert_close(obs[..., 3:5], start[..., 3:5].expand_as(obs[..., 3:5]))
+    with pytest.raises(ValueError, match="passive_move"):
+        FixedMovePolicy(env, 0, env.n_moves)
+
+
+def test_fixed_move_errors_hold_every_pairs_evaluation():
+    env = _env(4, ["env.kinematics.yaw_grid_deg=[-15,15]", "env.kinematics.pitch_grid_deg=[0]"])
+    table = fixed_move_errors(env, seed=5)
+    assert table.shape == (2, 2) and torch.isfinite(table).all()
+    for active in range(2):
+        for passive in range(2):
+            assert table[active, passive].item() == evaluate(FixedMovePolicy(env, active, passive), env, 5)[0]["error_m"]

@@ -1,5 +1,5 @@
 """Reference policies evaluated at the start of every run: ``random``, ``pursuit`` and ``planner``
-(docs/methods.md §5)."""
+(docs/methods.md §5), and the open-loop ``fixed move`` family the report adds beside them."""
 
 from __future__ import annotations
 
@@ -135,6 +135,38 @@ class SuggestedMovePolicy:
         moves = td.get(("agents", "observation"))[..., -self.planner.n_moves:].argmax(-1)
         td.set(("agents", "action"), self.planner.to_action(moves))
         return td
+
+
+class FixedMovePolicy:
+    """Open loop: in every slot the active UAV flies ``active_move`` at full power and every passive
+    UAV flies ``passive_move`` (move indices in ``[0, n_moves)``, move = yaw index * n_pitch + pitch
+    index). It reads nothing of the state: the floor a policy that ignores its observation reaches."""
+
+    def __init__(self, env, active_move: int, passive_move: int):
+        for key, move in (("active_move", active_move), ("passive_move", passive_move)):
+            if not 0 <= int(move) < env.n_moves:
+                raise ValueError(f"invalid value {key}={move!r}: must lie in [0, {env.n_moves})")
+        full_power = (len(env.cfg.sensing.power_levels_w) - 1) * env.n_moves
+        action = torch.full((env.n_agents,), int(passive_move), dtype=torch.long, device=env.device)
+        action[0] = full_power + int(active_move)
+        self.action = action
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(("agents", "action"), self.action.expand(*td.batch_size, -1).clone())
+        return td
+
+
+def fixed_move_errors(env, seed: int) -> Tensor:
+    """``(n_moves, n_moves)`` mean error (m) of every :class:`FixedMovePolicy` (active move, passive
+    move) on ``env``'s scenarios, all with the same starts and noise (``evaluate`` with ``seed``).
+    Select on training scenarios and judge the chosen pair on other ones."""
+    from uavtrack_rl.training.evaluation import evaluate
+
+    errors = torch.empty(env.n_moves, env.n_moves, dtype=torch.float64)
+    for active in range(env.n_moves):
+        for passive in range(env.n_moves):
+            errors[active, passive] = evaluate(FixedMovePolicy(env, active, passive), env, seed)[0]["error_m"]
+    return errors
 
 
 def estimate_planner(env, passes: int = AlgoConfig.passes):
