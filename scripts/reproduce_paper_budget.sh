@@ -8,8 +8,10 @@
 #   bash scripts/reproduce_paper_budget.sh            # every run, in the queue's order
 #   REPRO_SEEDS="0 1" bash scripts/reproduce_paper_budget.sh
 #
-# The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N), ZD-RL with the midpoint
-# grid, VDN. Each run's log is runs/paper_budget/NAME/seedK.log.
+# The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N), VDN, ZD-RL with the
+# midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
+# benchmarks/zdrl_long_run.py, which also writes the loss and the quantile atoms' range every 5,000
+# iterations to the run's long_run.csv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=${REPRO_ROOT:-runs/paper_budget}
@@ -18,9 +20,9 @@ SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
 mkdir -p "$ROOT"
 queue() {
   for seed in $SEEDS; do
-    echo "zdrl $seed algo=zdrl algo.tau_grid=paper"
-    echo "vdn $seed algo=vdn"
-    echo "zdrl_midpoint $seed algo=zdrl algo.tau_grid=midpoint"
+    echo "zdrl $seed paper"
+    echo "vdn $seed"
+    echo "zdrl_midpoint $seed midpoint"
   done
 }
 run_one() {
@@ -28,8 +30,14 @@ run_one() {
   dir="$ROOT/$name/seed$seed"
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; return 0; fi
   mkdir -p "$dir"
-  python train.py "$@" env=s_curve recipe=paper preset=paper seed="$seed" train.threads=1 \
-      train.progress=false hydra.run.dir="$dir" >> "$ROOT/$name/seed$seed.log" 2>&1 \
+  if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
+    resume=""; [ -f "$dir/checkpoint.pt" ] && resume=--resume
+    cmd=(python benchmarks/zdrl_long_run.py --grid "$1" --seed "$seed" --out "$dir" $resume)
+  else
+    cmd=(python train.py "algo=$name" env=s_curve recipe=paper preset=paper seed="$seed" train.threads=1
+         train.progress=false hydra.run.dir="$dir")
+  fi
+  "${cmd[@]}" >> "$ROOT/$name/seed$seed.log" 2>&1 \
     && touch "$dir/DONE" && echo "$name seed $seed: $(tail -n 1 "$ROOT/$name/seed$seed.log")"
 }
 export -f run_one
