@@ -21,11 +21,13 @@ variants and K; the table prints the median over ``--rounds`` of the millisecond
 
     python benchmarks/seeds_throughput.py                       # K = 1, 5, 10; 1 thread
     python benchmarks/seeds_throughput.py --threads 2 --ks 1 5
+    python benchmarks/seeds_throughput.py --device cuda --ks 1 5 10 30
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
 
@@ -38,9 +40,9 @@ from uavtrack_rl.objectives import total_loss
 from uavtrack_rl.training.trainer import Trainer
 
 
-def seeds(method: str, k: int, run_root: str) -> list[Trainer]:
-    """K trainers of ``method`` (seeds 0..K-1) whose buffers hold 2,000 transitions each."""
-    cfg = compose_config([f"algo={method}", "recipe=paper", "preset=paper", "env=s_curve"])
+def seeds(method: str, k: int, run_root: str, device: str) -> list[Trainer]:
+    """K trainers of ``method`` (seeds 0..K-1) on ``device`` whose buffers hold 2,000 transitions each."""
+    cfg = compose_config([f"algo={method}", "recipe=paper", "preset=paper", "env=s_curve", f"device={device}"])
     out = []
     for seed in range(k):
         cfg.seed = seed
@@ -62,7 +64,7 @@ class VmapUpdate:
 
     def __init__(self, trainers: list[Trainer], clip: float):
         self.trainers, self.clip = trainers, clip
-        self.template = trainers[0].algo.loss
+        self.template = copy.deepcopy(trainers[0].algo.loss)  # the seeds' own modules stay as they are
         self.template.__dict__["_quantile_head"] = None  # ZD-RL: the generic (functorch-safe) head
         self.state = torch.stack([TensorDict.from_module(t.algo.loss).data for t in trainers]).clone()
         names = {name for name, _ in self.template.named_parameters()}
@@ -102,7 +104,7 @@ class FoldUpdate:
             return StackedMultiAgentMLP(n_agent_inputs=env.obs_dim, n_agent_outputs=env.n_actions,
                                         n_agents=self.k * self.a, centralized=False, share_params=False,
                                         depth=cfg.hidden_layers, num_cells=cfg.hidden_units,
-                                        activation_class=torch.nn.ReLU)
+                                        activation_class=torch.nn.ReLU, device=env.device)
         self.online, self.target = mlp(), mlp()
         self.target.load_state_dict(self.online.state_dict())
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=5e-4, fused=True)
@@ -137,9 +139,12 @@ class FoldUpdate:
 
 def time_it(step, n: int) -> float:
     step()  # warm-up
+    sync = torch.cuda.synchronize if torch.cuda.is_available() else (lambda: None)
+    sync()
     t0 = time.perf_counter()
     for _ in range(n):
         step()
+    sync()
     return (time.perf_counter() - t0) / n
 
 
@@ -151,12 +156,13 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--updates", type=int, default=10, help="updates per timing")
     parser.add_argument("--runs", default="/tmp/seeds_throughput")
+    parser.add_argument("--device", default="cpu", help="the config key device (cpu, cuda)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     steps = {}
     for method in args.methods:
         for k in args.ks:
-            trainers = seeds(method, k, args.runs)
+            trainers = seeds(method, k, args.runs, args.device)
             torch.set_num_threads(args.threads)  # the trainer sets its own
             cfg = trainers[0].cfg.algo
             steps[(method, k, "sequential")] = lambda t=trainers: sequential_update(t)
