@@ -2,11 +2,14 @@
 # ZD-RL and VDN at the paper's budget (preset=paper: 200,064 iterations, one new transition per
 # update, buffer 2,000), one-thread single-seed trainings, REPRO_JOBS of them at a time (default 2).
 # Resumable: every run lives in runs/paper_budget/NAME/seedK and continues from its own checkpoint
-# (auto_resume); a finished run (results.json beside a checkpoint at the full frame count) is
-# skipped. A run continued on another machine: copy its folder's checkpoint.pt into the same place.
+# (auto_resume); a finished run (DONE beside its results.json) is skipped. To go on later or on
+# another machine, `--park` copies every unfinished run's checkpoint (and ZD-RL's long_run.csv)
+# into checkpoints/paper_budget/NAME/seedK/, which is committed, and drops those of finished runs;
+# a run without a checkpoint of its own starts from its parked one.
 #
 #   bash scripts/reproduce_paper_budget.sh            # every run, in the queue's order
 #   REPRO_SEEDS="0 1" bash scripts/reproduce_paper_budget.sh
+#   bash scripts/reproduce_paper_budget.sh --park     # before the machine goes away
 #
 # The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N), VDN, ZD-RL with the
 # midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
@@ -17,7 +20,20 @@ cd "$(dirname "$0")/.."
 ROOT=${REPRO_ROOT:-runs/paper_budget}
 JOBS=${REPRO_JOBS:-2}
 SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
+PARKED=${REPRO_PARKED:-checkpoints/paper_budget}
 mkdir -p "$ROOT"
+if [ "${1:-}" = --park ]; then
+  for dir in "$ROOT"/*/seed*/; do
+    dir=${dir%/}; rel=${dir#"$ROOT"/}
+    if [ -f "$dir/DONE" ]; then rm -rf "${PARKED:?}/$rel"; continue; fi
+    [ -f "$dir/checkpoint.pt" ] || continue
+    mkdir -p "$PARKED/$rel"
+    cp "$dir/checkpoint.pt" "$PARKED/$rel/"
+    [ -f "$dir/long_run.csv" ] && cp "$dir/long_run.csv" "$PARKED/$rel/"
+    echo "parked $rel"
+  done
+  exit 0
+fi
 queue() {
   for seed in $SEEDS; do
     echo "zdrl $seed paper"
@@ -30,6 +46,10 @@ run_one() {
   dir="$ROOT/$name/seed$seed"
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; return 0; fi
   mkdir -p "$dir"
+  parked="$PARKED/$name/seed$seed"
+  if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt" ]; then
+    cp "$parked"/* "$dir/"
+  fi
   if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
     resume=""; [ -f "$dir/checkpoint.pt" ] && resume=--resume
     cmd=(python benchmarks/zdrl_long_run.py --grid "$1" --seed "$seed" --out "$dir" $resume)
@@ -41,5 +61,5 @@ run_one() {
     && touch "$dir/DONE" && echo "$name seed $seed: $(tail -n 1 "$ROOT/$name/seed$seed.log")"
 }
 export -f run_one
-export ROOT
+export ROOT PARKED
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _
