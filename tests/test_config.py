@@ -56,7 +56,9 @@ def test_the_paper_preset_gives_200064_iterations_one_new_transition_each():
     for recipe in RECIPES:
         t = to_structured(compose_config(["preset=paper", f"recipe={recipe}"])).train
         assert t.total_frames % t.frames_per_batch == 0
-        assert t.total_frames // t.frames_per_batch * t.updates_per_batch == 200_064
+        # updates start with the first batch after which the buffer holds one sampled batch
+        first = -(-max(t.batch_size, t.init_random_frames) // t.frames_per_batch)
+        assert (t.total_frames // t.frames_per_batch - first + 1) * t.updates_per_batch == 200_064
         # the paper's single-env data regime: one new joint transition per gradient step, so a
         # transition stays in Table III's 2,000-transition buffer for 2,000 updates
         assert t.updates_per_batch == t.frames_per_batch and t.buffer_size == 2000 and t.batch_size == 512

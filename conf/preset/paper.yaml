@@ -5,7 +5,7 @@
 # about 2,000 updates and the buffer holds about 67 episodes (the paper's 2000 / V). docs/decisions.md.
 num_envs: 16
 train:
-  total_frames: 200064  # 12,504 batches x 16 updates = 200,064 iterations
+  total_frames: 200560  # 12,535 batches; updates start once the buffer holds a batch (the 32nd): 12,504 x 16 = 200,064 iterations
   frames_per_batch: 16
   updates_per_batch: 16
   batch_size: 512
