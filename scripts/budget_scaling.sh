@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Budget scaling at the paper's data regime: ZD-RL (the paper's fraction grid) and VDN trained for
+# 320, 3,200 and 32,000 iterations (preset=paper with fewer frames: the buffer fills for 31
+# batches, then 16 updates per 16-frame batch), five seeds each, one-thread runs REPRO_JOBS at a
+# time; the 200,064-iteration point is scripts/reproduce_paper_budget.sh's. Then every final
+# policy, random, pursuit, the planner and the best fixed move are evaluated on 8,192 fresh
+# scenarios (benchmarks/large_eval.py) into docs/figures/paper_budget/scaling_ITERATIONS.json.
+# Resumable: a finished run (DONE) is skipped, a finished evaluation too.
+#
+#   bash scripts/budget_scaling.sh                      # 320 3200 32000
+#   REPRO_BUDGETS="320 3200" bash scripts/budget_scaling.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=${REPRO_ROOT:-runs/scaling}
+OUT=${REPRO_OUT:-docs/figures/paper_budget}
+JOBS=${REPRO_JOBS:-1}
+BUDGETS=${REPRO_BUDGETS:-320 3200 32000}
+SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
+mkdir -p "$ROOT" "$OUT"
+train_one() {
+  iterations=$1 algo=$2 seed=$3
+  dir="$ROOT/it$iterations/${algo}_s$seed"
+  [ -f "$dir/DONE" ] && return 0
+  frames=$(( 16 * (31 + iterations / 16) ))
+  python train.py "algo=$algo" env=s_curve recipe=paper preset=paper train.total_frames="$frames" seed="$seed" \
+      train.threads=1 train.progress=false hydra.run.dir="$dir" > "$dir.log" 2>&1 && touch "$dir/DONE"
+}
+export -f train_one
+export ROOT
+for iterations in $BUDGETS; do
+  mkdir -p "$ROOT/it$iterations"
+  for seed in $SEEDS; do for algo in zdrl vdn; do echo "$iterations $algo $seed"; done; done \
+    | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
+  json="$OUT/scaling_$iterations.json"
+  [ -f "$json" ] && continue
+  python benchmarks/large_eval.py "$ROOT/it$iterations"/*_s* --episodes 8192 --threads "$JOBS" \
+      > "$ROOT/it$iterations/large_eval.log" 2>&1
+  tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json"
+  echo "$iterations iterations: $(grep ' x pursuit' "$ROOT/it$iterations/large_eval.log" | tr '\n' ';')"
+done
