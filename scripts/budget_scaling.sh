@@ -33,7 +33,7 @@ for iterations in $BUDGETS; do
     | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
   json="$OUT/scaling_$iterations.json"
   [ -f "$json" ] && continue
-  python benchmarks/large_eval.py "$ROOT/it$iterations"/*_s* --episodes 8192 --threads "$JOBS" \
+  python benchmarks/large_eval.py "$ROOT/it$iterations"/*_s*/ --episodes 8192 --threads "$JOBS" \
       > "$ROOT/it$iterations/large_eval.log" 2>&1
   tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json"
   echo "$iterations iterations: $(grep ' x pursuit' "$ROOT/it$iterations/large_eval.log" | tr '\n' ';')"
