@@ -44,19 +44,21 @@ from uavtrack_rl.training.sweep import REFERENCE_NAMES
 
 def scenario_errors(policy, env, seed: int, agreement: bool = False):
     """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``;
-    torch's global generator too, for the random policy, as the trainer runs its references).
-    ``agreement``: also ``(A,)`` the share of each UAV's decisions that equal the planner's in the
-    same state (the planner asked on every state the policy visited)."""
+    torch's global generator too, for the random policy, as the trainer runs its references), and
+    a dict of the median error over all slots and the mean CRLB; ``agreement`` adds to it
+    ``planner_agreement`` ``(A,)``, the share of each UAV's decisions that equal the planner's in
+    the same state (the planner asked on every state the policy visited)."""
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        _, rollout = evaluate(policy, env, seed)
+        metrics, rollout = evaluate(policy, env, seed)
     errors = rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
-    if not agreement:
-        return errors
-    planner, action = reference("planner", env), ("agents", "action")
-    same = [(planner(rollout[:, t].clone(False)).get(action) == rollout[:, t].get(action)).double().mean(0)
-            for t in range(rollout.shape[1])]
-    return errors, torch.stack(same).mean(0)
+    extra = {"error_median_m": metrics["error_median_m"], "crlb_m": metrics["crlb_m"]}
+    if agreement:
+        planner, action = reference("planner", env), ("agents", "action")
+        same = [(planner(rollout[:, t].clone(False)).get(action) == rollout[:, t].get(action)).double().mean(0)
+                for t in range(rollout.shape[1])]
+        extra["planner_agreement"] = torch.stack(same).mean(0).tolist()
+    return errors, extra
 
 
 def bootstrap(per_scenario: torch.Tensor, baseline: torch.Tensor | None, resamples: int = 2000,
@@ -89,8 +91,8 @@ def spread_of_small_sets(cfg, sets: int = 12, size: int = 128) -> None:
     rows = []
     for k in range(sets):
         env = make_env(cfg, num_envs=size, seed=1000 + k)
-        p = scenario_errors(reference("pursuit", env), env, 1000 + k).mean().item()
-        q = scenario_errors(reference("planner", env), env, 1000 + k).mean().item()
+        p = scenario_errors(reference("pursuit", env), env, 1000 + k)[0].mean().item()
+        q = scenario_errors(reference("planner", env), env, 1000 + k)[0].mean().item()
         rows.append((p, q, q / p))
     print(f"{sets} sets of {size} scenarios: pursuit {min(r[0] for r in rows):.1f}-{max(r[0] for r in rows):.1f} m, "
           f"planner {min(r[1] for r in rows):.1f}-{max(r[1] for r in rows):.1f} m, planner / pursuit "
@@ -116,7 +118,7 @@ def main() -> None:
     if args.spread:
         spread_of_small_sets(cfg)
     errors = {name: scenario_errors(reference(name, env), env, args.seed) for name in REFERENCE_NAMES}
-    pursuit = errors["pursuit"]
+    pursuit = errors["pursuit"][0]
     result: dict = {"episodes": args.episodes, "seed": args.seed, "policies": {}}
     if args.selection_episodes:
         table = fixed_move_errors(make_env(cfg, num_envs=args.selection_episodes, seed=args.selection_seed),
@@ -132,15 +134,17 @@ def main() -> None:
               f"passive {passive})")
     print(f"{args.episodes} scenarios (seed {args.seed}); mean error (m) [95 % interval], ratio to pursuit [paired]")
 
-    def report(name: str, per_scenario: torch.Tensor) -> float:
+    def report(name: str, per_scenario: torch.Tensor, extra: dict) -> float:
         m, lo, hi = bootstrap(per_scenario, None)
         r, rlo, rhi = bootstrap(per_scenario, pursuit)
-        result["policies"][name] = {"error_m": m, "ci": [lo, hi], "over_pursuit": r, "over_pursuit_ci": [rlo, rhi]}
-        print(f"{name:48s} {m:6.2f} [{lo:6.2f}, {hi:6.2f}]   {r:5.3f} [{rlo:5.3f}, {rhi:5.3f}]", flush=True)
+        result["policies"][name] = {"error_m": m, "ci": [lo, hi], "over_pursuit": r, "over_pursuit_ci": [rlo, rhi],
+                                    **extra}
+        print(f"{name:48s} {m:6.2f} [{lo:6.2f}, {hi:6.2f}]   {r:5.3f} [{rlo:5.3f}, {rhi:5.3f}]   median "
+              f"{extra['error_median_m']:.2f}, CRLB {extra['crlb_m']:.2f}", flush=True)
         return m
 
-    for name, per_scenario in errors.items():
-        report(name, per_scenario)
+    for name, (per_scenario, extra) in errors.items():
+        report(name, per_scenario, extra)
     groups: dict[str, list[float]] = defaultdict(list)
     envs = {repr(cfg.env.obs): env}  # the observation options change no draw: the same scenarios and noise
     for run in args.runs:
@@ -152,12 +156,12 @@ def main() -> None:
         if key not in envs:
             envs[key] = make_env(run_cfg, num_envs=args.episodes, seed=args.seed)
         run_env = envs[key]
-        out = scenario_errors(policy_for(run_env), run_env, args.seed, agreement=args.agreement)
-        groups[group_of(run)].append(report(run, out[0] if args.agreement else out))
+        per_scenario, extra = scenario_errors(policy_for(run_env), run_env, args.seed, agreement=args.agreement)
+        groups[group_of(run)].append(report(run, per_scenario, extra))
         if args.agreement:
-            result["policies"][run]["planner_agreement"] = out[1].tolist()
-            print(f"{'':48s} planner's decisions taken: active {out[1][0]:.3f}, passive "
-                  f"{out[1][1:].mean():.3f} (chance about {1 / run_env.n_moves:.3f})", flush=True)
+            same = extra["planner_agreement"]
+            print(f"{'':48s} planner's decisions taken: active {same[0]:.3f}, passive "
+                  f"{sum(same[1:]) / len(same[1:]):.3f} (chance about {1 / run_env.n_moves:.3f})", flush=True)
     for group, values in groups.items():
         line = f"{group}: mean over {len(values)} seeds {mean(values):.2f} m ({min(values):.2f}-{max(values):.2f})"
         line += f", {mean(values) / pursuit.mean().item():.3f} x pursuit"
