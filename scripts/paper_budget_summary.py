@@ -11,7 +11,12 @@ history of its ``checkpoint.pt``) and writes into ``OUT``:
   iterations (``benchmarks/zdrl_long_run.py``), copied as it is;
 - ``fig12_learning_curves.csv`` / ``.png`` / ``.pdf``: Fig. 12 drawn from these runs by the figure
   command's own code (the quick figure's CSV schema; series ``zdrl`` is the paper's fraction grid,
-  ``zdrl_midpoint`` the midpoint one), every series cut to its shortest run.
+  ``zdrl_midpoint`` the midpoint one), every series cut to its shortest run;
+- ``scaling.csv`` / ``scaling.png`` / ``.pdf``: from ``OUT/scaling_ITERATIONS.json``
+  (``scripts/budget_scaling.sh``: every final policy on 8,192 scenarios) per budget and method the
+  mean over seeds of the mean error, its median over slots and mean CRLB, the ratio to pursuit
+  (Student-t intervals over seeds) and ZD-RL / VDN paired by seed (Fieller), with random, pursuit,
+  the planner and the best fixed move on the same scenarios.
 
     python scripts/paper_budget_summary.py [--root runs/paper_budget] [--out docs/figures/paper_budget]
 """
@@ -21,17 +26,105 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import shutil
+from collections import defaultdict
 from pathlib import Path
 
 import torch
 
-from uavtrack_rl.figures.paper import fig12_learning_curves
+from uavtrack_rl.figures.paper import METHOD_STYLE, REFERENCE_STYLE, fig12_learning_curves
 from uavtrack_rl.figures.runs import Run
+from uavtrack_rl.figures.stats import INTERVAL_METHOD, ratio_interval, summarize
 
 RUN_FIELDS = ["name", "seed", "status", "iterations", "frames", "error_m", "error_median_m", "crlb_m", "reward_sum",
               "random_error_m", "pursuit_error_m", "planner_error_m", "wall_time_s", "time_per_iteration_s"]
 CURVE_FIELDS = ["name", "seed", "eval_index", "iterations", "frames", "error_m", "error_median_m", "reward_sum"]
+SCALING_FIELDS = ["iterations", "series", "kind", "n", "error_m", "ci_low", "ci_high", "error_median_m", "crlb_m",
+                  "over_pursuit", "over_pursuit_ci_low", "over_pursuit_ci_high", "seeds"]
+LEVEL = 0.95
+
+
+def _write(path: Path, fields: list[str], rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def scaling(out: Path) -> list[dict]:
+    """``scaling.csv`` and its figure from ``out/scaling_*.json``; returns the rows."""
+    files = sorted(out.glob("scaling_*.json"), key=lambda p: int(p.stem.split("_")[1]))
+    rows, refs = [], {}
+    for path in files:
+        iterations, policies = int(path.stem.split("_")[1]), json.loads(path.read_text())["policies"]
+        seeds = defaultdict(dict)
+        for name, v in policies.items():
+            match = re.search(r"(zdrl|vdn)_s(\d+)/?$", name)
+            if match:
+                seeds[match.group(1)][int(match.group(2))] = v
+            else:
+                refs.setdefault(name, v)
+        for method, by_seed in seeds.items():
+            vals = [by_seed[k] for k in sorted(by_seed)]
+            err = summarize([v["error_m"] for v in vals], LEVEL, lower=0.0)
+            ratio = summarize([v["over_pursuit"] for v in vals], LEVEL, lower=0.0)
+            rows.append({"iterations": iterations, "series": method, "kind": "method", "n": err["n"],
+                         "error_m": err["mean"], "ci_low": err["ci_low"], "ci_high": err["ci_high"],
+                         "error_median_m": sum(v["error_median_m"] for v in vals) / len(vals),
+                         "crlb_m": sum(v["crlb_m"] for v in vals) / len(vals), "over_pursuit": ratio["mean"],
+                         "over_pursuit_ci_low": ratio["ci_low"], "over_pursuit_ci_high": ratio["ci_high"],
+                         "seeds": ";".join(map(str, sorted(by_seed)))})
+        if {"zdrl", "vdn"} <= seeds.keys():
+            common = sorted(seeds["zdrl"].keys() & seeds["vdn"].keys())
+            zd, vd = ([seeds[m][k]["error_m"] for k in common] for m in ("zdrl", "vdn"))
+            low, high = ratio_interval(zd, vd, LEVEL, paired=True)
+            rows.append({"iterations": iterations, "series": "zdrl/vdn", "kind": "ratio", "n": len(common),
+                         "error_m": sum(zd) / sum(vd), "ci_low": low, "ci_high": high,
+                         "seeds": ";".join(map(str, common))})
+    rows += [{"iterations": "", "series": name, "kind": "reference", "n": 1, "error_m": v["error_m"],
+              "ci_low": v["ci"][0], "ci_high": v["ci"][1], "error_median_m": v.get("error_median_m"),
+              "crlb_m": v.get("crlb_m"), "over_pursuit": v["over_pursuit"],
+              "over_pursuit_ci_low": v["over_pursuit_ci"][0], "over_pursuit_ci_high": v["over_pursuit_ci"][1]}
+             for name, v in refs.items()]
+    if rows:
+        _write(out / "scaling.csv", SCALING_FIELDS, rows)
+        draw_scaling(rows, out)
+    return rows
+
+
+def draw_scaling(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for k, method in enumerate(("zdrl", "vdn")):
+        pts = sorted((r for r in rows if r["series"] == method), key=lambda r: r["iterations"])
+        if not pts:
+            continue
+        label, colour, marker = METHOD_STYLE.get(method, (method, f"C{k}", "o"))
+        x = [r["iterations"] * (1.06 if k else 1 / 1.06) for r in pts]  # dodged on the log axis
+        y = [r["error_m"] for r in pts]
+        err = [[r["error_m"] - r["ci_low"] for r in pts], [r["ci_high"] - r["error_m"] for r in pts]]
+        ax.errorbar(x, y, yerr=err, color=colour, marker=marker, capsize=3, lw=1.8,
+                    label=f"{label} (mean of {pts[0]['n']} seeds)")
+    for k, r in enumerate(r for r in rows if r["kind"] == "reference"):
+        name = r["series"].split(" ")[0]
+        style = REFERENCE_STYLE.get(name, (r["series"], "0.4", (0, (1, 1))))
+        ax.axhline(r["error_m"], color=style[1], ls=style[2], lw=1.2, label=f"{r['series']}: {r['error_m']:.1f} m")
+    ax.set_xscale("log")
+    ax.set_xlabel("gradient steps (iterations), paper's data regime")
+    ax.set_ylabel("mean positioning error (m), 8,192 scenarios")
+    ax.set_title("ZD-RL and VDN against the training budget (s_curve, recipe=paper)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.text(0.01, -0.02, f"Bars: 95 % interval, {INTERVAL_METHOD}. Lines: one policy on the same scenarios.",
+             fontsize=7.5, color="0.2")
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"scaling.{ext}", dpi=160, bbox_inches="tight")
+    plt.close(fig)
 
 
 def run_state(path: Path) -> dict | None:
@@ -77,12 +170,12 @@ def main() -> None:
         if (path / "long_run.csv").exists():
             shutil.copyfile(path / "long_run.csv", out / f"{name}_seed{seed}_long_run.csv")
     for file, fields, rows in (("runs.csv", RUN_FIELDS, runs), ("curves.csv", CURVE_FIELDS, curves)):
-        with open(out / file, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=fields)
-            writer.writeheader()
-            writer.writerows(rows)
+        _write(out / file, fields, rows)
     if figure_runs:
         fig12_learning_curves(figure_runs, out)
+    for row in scaling(out):
+        print(f"scaling {row['iterations']!s:>6} {row['series']:24s} {row['error_m']:7.3f} "
+              f"[{row['ci_low']:.3f}, {row['ci_high']:.3f}]")
     for row in runs:
         print(f"{row['name']:14s} seed {row['seed']} {row['status']:8s} {row['iterations']:>7} it  "
               f"{row['error_m']:6.2f} m (median {row['error_median_m']:.2f})  pursuit {row.get('pursuit_error_m', 0):.2f}")
