@@ -60,7 +60,7 @@ def scaling(out: Path) -> list[dict]:
         iterations, policies = int(path.stem.split("_")[1]), json.loads(path.read_text())["policies"]
         seeds = defaultdict(dict)
         for name, v in policies.items():
-            match = re.search(r"(zdrl|vdn)_s(\d+)/?$", name)
+            match = re.search(r"(zdrl_midpoint|zdrl|vdn)(?:_s|/seed)(\d+)/?$", name)  # scaling and main runs
             if match:
                 seeds[match.group(1)][int(match.group(2))] = v
             else:
@@ -100,12 +100,12 @@ def draw_scaling(rows: list[dict], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    for k, method in enumerate(("zdrl", "vdn")):
+    for k, method in enumerate(("zdrl", "vdn", "zdrl_midpoint")):
         pts = sorted((r for r in rows if r["series"] == method), key=lambda r: r["iterations"])
         if not pts:
             continue
         label, colour, marker = METHOD_STYLE.get(method, (method, f"C{k}", "o"))
-        x = [r["iterations"] * (1.06 if k else 1 / 1.06) for r in pts]  # dodged on the log axis
+        x = [r["iterations"] * 1.06 ** (k - 1) for r in pts]  # dodged on the log axis
         y = [r["error_m"] for r in pts]
         err = [[r["error_m"] - r["ci_low"] for r in pts], [r["ci_high"] - r["error_m"] for r in pts]]
         ax.errorbar(x, y, yerr=err, color=colour, marker=marker, capsize=3, lw=1.8,
@@ -115,6 +115,10 @@ def draw_scaling(rows: list[dict], out: Path) -> None:
         style = REFERENCE_STYLE.get(name, (r["series"], "0.4", (0, (1, 1))))
         ax.axhline(r["error_m"], color=style[1], ls=style[2], lw=1.2, label=f"{r['series']}: {r['error_m']:.1f} m")
     ax.set_xscale("log")
+    budgets = [320, 3200, 32000, 200064]  # scripts/budget_scaling.sh and the paper budget
+    ax.set_xlim(200, 320000)
+    ax.set_xticks(budgets, [f"{b:,}" for b in budgets])
+    ax.minorticks_off()
     ax.set_xlabel("gradient steps (iterations), paper's data regime")
     ax.set_ylabel("mean positioning error (m), 8,192 scenarios")
     ax.set_title("ZD-RL and VDN against the training budget (s_curve, recipe=paper)", fontsize=10)
