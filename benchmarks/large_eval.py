@@ -34,11 +34,11 @@ from statistics import mean
 
 import torch
 
-from uavtrack_rl.algorithms import FixedMovePolicy, build_algorithm, fixed_move_errors
+from uavtrack_rl.algorithms import FixedMovePolicy, build_algorithm
 from uavtrack_rl.algorithms.configs import method_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.evaluate import load_policy_factory
-from uavtrack_rl.training.evaluation import evaluate
+from uavtrack_rl.training.evaluation import evaluate, fixed_move_errors
 from uavtrack_rl.training.sweep import REFERENCE_NAMES
 
 

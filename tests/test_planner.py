@@ -8,12 +8,11 @@ import math
 import pytest
 import torch
 
-from uavtrack_rl.algorithms import (FixedMovePolicy, PlannerPolicy, PursuitPolicy, SuggestedMovePolicy,
-                                   fixed_move_errors)
+from uavtrack_rl.algorithms import FixedMovePolicy, PlannerPolicy, PursuitPolicy, SuggestedMovePolicy
 from uavtrack_rl.config import ConfigError
 from uavtrack_rl.envs import compose_config, make_env
 from uavtrack_rl.training import RESULTS, Trainer
-from uavtrack_rl.training.evaluation import evaluate
+from uavtrack_rl.training.evaluation import evaluate, fixed_move_errors
 
 
 def _env(num_envs=8, overrides=(), seed=0):

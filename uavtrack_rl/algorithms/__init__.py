@@ -11,7 +11,6 @@ _EXPORTS = {
     "ALGORITHMS": "registry", "Algorithm": "registry", "Method": "registry", "build_algorithm": "registry",
     "PlannerPolicy": "scripted", "PursuitPolicy": "scripted", "RandomPolicy": "scripted",
     "SuggestedMovePolicy": "scripted", "estimate_planner": "scripted", "FixedMovePolicy": "scripted",
-    "fixed_move_errors": "scripted",
     "METHOD_CONFIGS": "configs", "AlgoConfig": "configs", "method_config": "configs",
 }
 

@@ -44,7 +44,7 @@ class PursuitPolicy:
         self.yaw_grid = env.yaw_grid_rad
         self.pitch_grid = env.pitch_grid_rad
         self.n_pitch = len(cfg.kinematics.pitch_grid_deg)
-        self.full_power = (len(cfg.sensing.power_levels_w) - 1) * env.n_moves
+        self.full_power = env.full_power_offset
         self.circle_radius = circle_factor * cfg.constraints.l_min_m
         self.offset: torch.Tensor | None = None
 
@@ -146,27 +146,13 @@ class FixedMovePolicy:
         for key, move in (("active_move", active_move), ("passive_move", passive_move)):
             if not 0 <= int(move) < env.n_moves:
                 raise ValueError(f"invalid value {key}={move!r}: must lie in [0, {env.n_moves})")
-        full_power = (len(env.cfg.sensing.power_levels_w) - 1) * env.n_moves
         action = torch.full((env.n_agents,), int(passive_move), dtype=torch.long, device=env.device)
-        action[0] = full_power + int(active_move)
+        action[0] = env.full_power_offset + int(active_move)
         self.action = action
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         td.set(("agents", "action"), self.action.expand(*td.batch_size, -1).clone())
         return td
-
-
-def fixed_move_errors(env, seed: int) -> Tensor:
-    """``(n_moves, n_moves)`` mean error (m) of every :class:`FixedMovePolicy` (active move, passive
-    move) on ``env``'s scenarios, all with the same starts and noise (``evaluate`` with ``seed``).
-    Select on training scenarios and judge the chosen pair on other ones."""
-    from uavtrack_rl.training.evaluation import evaluate
-
-    errors = torch.empty(env.n_moves, env.n_moves, dtype=torch.float64)
-    for active in range(env.n_moves):
-        for passive in range(env.n_moves):
-            errors[active, passive] = evaluate(FixedMovePolicy(env, active, passive), env, seed)[0]["error_m"]
-    return errors
 
 
 def estimate_planner(env, passes: int = AlgoConfig.passes):

@@ -78,7 +78,7 @@ class CRLBPlanner:
         self.move_pitch = env.move_pitch_rad  # (U,) rad
         self.move_speed = env.move_speed_mps  # (U,) m/s, the env's (capped) speed
         self.full_power_w = env.power_levels_w[-1]
-        self.full_power = (len(cfg.sensing.power_levels_w) - 1) * self.n_moves  # action offset of p_max
+        self.full_power = env.full_power_offset  # action offset of p_max
         # index tables: each UAV's move actions (the active UAV's at full power), the other UAVs at
         # each UAV's turn, and the pairs among them
         n, device = env.n_agents, env.device

@@ -137,6 +137,7 @@ class UAVTrackingEnv(EnvBase):
         self._flight_j_by_pitch = flight_energy(self._speed_by_pitch, self._pitch_grid, kin.dt_s,
                                                 include_blade_profile=en.include_blade_profile, **consts)
         self.n_actions = len(env_cfg.sensing.power_levels_w) * self.n_moves
+        self.full_power_offset = self.n_actions - self.n_moves  # the active UAV's action of move 0 at p_max
         # Per-action tables (docs/model.md §10: action = power index * n_moves + move, move = yaw index * n_pitch
         # + pitch index; a passive UAV's action is read as its move, action % n_moves): one gather
         # per quantity in the step instead of integer divisions (an int64 % over (E, A) alone cost

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from uavtrack_rl.algorithms.scripted import FixedMovePolicy
 from uavtrack_rl.envs import UAVTrackingEnv
 
 
@@ -39,6 +40,17 @@ def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env: UAVTrackin
         "outage_rate": nxt.get("outage").double().mean().item(),
     }
     return metrics, rollout
+
+
+def fixed_move_errors(env: UAVTrackingEnv, seed: int) -> torch.Tensor:
+    """``(n_moves, n_moves)`` mean error (m) of every :class:`~uavtrack_rl.algorithms.FixedMovePolicy`
+    (active move, passive move) on ``env``'s scenarios, all with the same starts and noise
+    (:func:`evaluate` with ``seed``). Select on training scenarios and judge the chosen pair on others."""
+    errors = torch.empty(env.n_moves, env.n_moves, dtype=torch.float64)
+    for active in range(env.n_moves):
+        for passive in range(env.n_moves):
+            errors[active, passive] = evaluate(FixedMovePolicy(env, active, passive), env, seed)[0]["error_m"]
+    return errors
 
 
 def trajectory_figure(rollout: TensorDictBase, position_scale: float, index: int = 0, title: str = ""):
