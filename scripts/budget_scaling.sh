@@ -5,7 +5,7 @@
 # time; the 200,064-iteration point is scripts/reproduce_paper_budget.sh's. Then every final
 # policy, random, pursuit, the planner and the best fixed move are evaluated on 8,192 fresh
 # scenarios (benchmarks/large_eval.py) into docs/figures/paper_budget/scaling_ITERATIONS.json.
-# Resumable: a finished run (DONE) is skipped, a finished evaluation too.
+# Resumable: a finished run (DONE) is skipped, and so is an evaluation that holds every finished run.
 #
 #   bash scripts/budget_scaling.sh                      # 320 3200 32000
 #   REPRO_BUDGETS="320 3200" bash scripts/budget_scaling.sh
@@ -32,7 +32,10 @@ for iterations in $BUDGETS; do
   for seed in $SEEDS; do for algo in zdrl vdn; do echo "$iterations $algo $seed"; done; done \
     | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
   json="$OUT/scaling_$iterations.json"
-  [ -f "$json" ] && continue
+  done_runs=$(ls -d "$ROOT/it$iterations"/*_s*/DONE 2>/dev/null | wc -l)
+  if [ -f "$json" ] && [ "$(python -c "import json, sys; print(sum('_s' in k for k in json.load(open(sys.argv[1]))['policies']))" "$json")" -ge "$done_runs" ]; then
+    continue  # evaluated already, with every finished run
+  fi
   python benchmarks/large_eval.py "$ROOT/it$iterations"/*_s*/ --episodes 8192 --threads "$JOBS" \
       > "$ROOT/it$iterations/large_eval.log" 2>&1
   tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json"
