@@ -46,6 +46,10 @@ class LongRunTrainer(Trainer):
         self._csv = Path(run_dir) / "long_run.csv"
         if not self._csv.exists():
             self._csv.write_text(",".join(FIELDS) + "\n")
+        else:  # resumed: the lines written after the checkpoint come again
+            lines = self._csv.read_text().splitlines()
+            kept = [lines[0]] + [ln for ln in lines[1:] if int(ln.split(",")[0]) <= self.counters["iterations"]]
+            self._csv.write_text("\n".join(kept) + "\n")
 
     @torch.no_grad()
     def atoms(self) -> dict[str, float]:
