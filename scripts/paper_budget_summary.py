@@ -109,7 +109,7 @@ def draw_scaling(rows: list[dict], out: Path) -> None:
         y = [r["error_m"] for r in pts]
         err = [[r["error_m"] - r["ci_low"] for r in pts], [r["ci_high"] - r["error_m"] for r in pts]]
         ax.errorbar(x, y, yerr=err, color=colour, marker=marker, capsize=3, lw=1.8,
-                    label=f"{label} (mean of {pts[0]['n']} seeds)")
+                    label=f"{label} (seeds per point: {', '.join(str(r['n']) for r in pts)})")
     for k, r in enumerate(r for r in rows if r["kind"] == "reference"):
         name = r["series"].split(" ")[0]
         style = REFERENCE_STYLE.get(name, (r["series"], "0.4", (0, (1, 1))))
