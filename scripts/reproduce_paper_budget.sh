@@ -3,9 +3,10 @@
 # update, buffer 2,000), one-thread single-seed trainings, REPRO_JOBS of them at a time (default 2).
 # Resumable: every run lives in runs/paper_budget/NAME/seedK and continues from its own checkpoint
 # (auto_resume); a finished run (DONE beside its results.json) is skipped. To go on later or on
-# another machine, `--park` copies every unfinished run's checkpoint (and ZD-RL's long_run.csv)
-# into checkpoints/paper_budget/NAME/seedK/, which is committed, and drops those of finished runs;
-# a run without a checkpoint of its own starts from its parked one.
+# another machine, `--park` copies every unfinished run's checkpoint, gzipped (the buffer's action
+# masks are constant: 7.7 MB -> 3.7 MB for ZD-RL), and ZD-RL's long_run.csv into
+# checkpoints/paper_budget/NAME/seedK/, which is committed, and drops those of finished runs; a run
+# without a checkpoint of its own starts from its parked one.
 #
 #   bash scripts/reproduce_paper_budget.sh            # every run, in the queue's order
 #   REPRO_SEEDS="0 1" bash scripts/reproduce_paper_budget.sh
@@ -28,7 +29,7 @@ if [ "${1:-}" = --park ]; then
     if [ -f "$dir/DONE" ]; then rm -rf "${PARKED:?}/$rel"; continue; fi
     [ -f "$dir/checkpoint.pt" ] || continue
     mkdir -p "$PARKED/$rel"
-    cp "$dir/checkpoint.pt" "$PARKED/$rel/"
+    gzip -c "$dir/checkpoint.pt" > "$PARKED/$rel/checkpoint.pt.gz"
     [ -f "$dir/long_run.csv" ] && cp "$dir/long_run.csv" "$PARKED/$rel/"
     echo "parked $rel"
   done
@@ -47,8 +48,9 @@ run_one() {
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; return 0; fi
   mkdir -p "$dir"
   parked="$PARKED/$name/seed$seed"
-  if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt" ]; then
-    cp "$parked"/* "$dir/"
+  if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
+    gunzip -c "$parked/checkpoint.pt.gz" > "$dir/checkpoint.pt"
+    [ -f "$parked/long_run.csv" ] && cp "$parked/long_run.csv" "$dir/"
   fi
   if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
     resume=""; [ -f "$dir/checkpoint.pt" ] && resume=--resume
