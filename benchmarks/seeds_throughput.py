@@ -54,6 +54,15 @@ def seeds(method: str, k: int, run_root: str, device: str) -> list[Trainer]:
     return out
 
 
+def clip_per_seed(grads: list[torch.Tensor], k: int, max_norm: float) -> None:
+    """Gradient-norm clipping per seed on stacked gradients whose leading dim is seed-major (``K`` or
+    ``K x A`` rows): one seed's norm never scales another's step."""
+    norms = torch.stack([g.reshape(k, -1).pow(2).sum(-1) for g in grads]).sum(0).sqrt()
+    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0).unsqueeze(-1)
+    for g in grads:
+        g.view(k, -1).mul_(scale)
+
+
 def sequential_update(trainers: list[Trainer]) -> None:
     for tr in trainers:
         tr.loop._gradient_step(tr.algo.loss(tr.loop.buffer.sample()))
@@ -84,11 +93,7 @@ class VmapUpdate:
         losses = torch.vmap(self._loss, (0, 0), randomness="different")(self.state, batch)
         self.optimizer.zero_grad(set_to_none=True)
         losses.sum().backward()
-        k = len(self.trainers)
-        norms = torch.stack([leaf.grad.reshape(k, -1).pow(2).sum(-1) for leaf in self.leaves]).sum(0).sqrt()
-        scale = (self.clip / (norms + 1e-6)).clamp(max=1.0)  # per seed: one seed's norm never scales another
-        for leaf in self.leaves:
-            leaf.grad.mul_(scale.view(k, *([1] * (leaf.dim() - 1))))
+        clip_per_seed([leaf.grad for leaf in self.leaves], len(self.trainers), self.clip)
         self.optimizer.step()
 
 
@@ -129,11 +134,7 @@ class FoldUpdate:
         loss = torch.nn.functional.mse_loss(chosen, target, reduction="none").mean(0).sum()  # per-seed means
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        params = list(self.online.parameters())
-        norms = torch.stack([p.grad.reshape(k, a, -1).pow(2).sum((1, 2)) for p in params]).sum(0).sqrt()
-        scale = (self.clip / (norms + 1e-6)).clamp(max=1.0).repeat_interleave(a)
-        for p in params:
-            p.grad.mul_(scale.view(k * a, *([1] * (p.dim() - 1))))
+        clip_per_seed([p.grad for p in self.online.parameters()], k, self.clip)  # agents seed-major
         self.optimizer.step()
 
 

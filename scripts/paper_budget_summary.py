@@ -24,7 +24,6 @@ history of its ``checkpoint.pt``) and writes into ``OUT``:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import re
 import shutil
@@ -33,7 +32,7 @@ from pathlib import Path
 
 import torch
 
-from uavtrack_rl.figures.paper import METHOD_STYLE, REFERENCE_STYLE, fig12_learning_curves
+from uavtrack_rl.figures.paper import METHOD_STYLE, REFERENCE_STYLE, _plt, _save, _write_csv, fig12_learning_curves
 from uavtrack_rl.figures.runs import Run
 from uavtrack_rl.figures.stats import INTERVAL_METHOD, ratio_interval, summarize
 
@@ -43,13 +42,6 @@ CURVE_FIELDS = ["name", "seed", "eval_index", "iterations", "frames", "error_m",
 SCALING_FIELDS = ["iterations", "series", "kind", "n", "error_m", "ci_low", "ci_high", "error_median_m", "crlb_m",
                   "over_pursuit", "over_pursuit_ci_low", "over_pursuit_ci_high", "seeds"]
 LEVEL = 0.95
-
-
-def _write(path: Path, fields: list[str], rows: list[dict]) -> None:
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def scaling(out: Path) -> list[dict]:
@@ -88,18 +80,13 @@ def scaling(out: Path) -> list[dict]:
               "over_pursuit_ci_low": v["over_pursuit_ci"][0], "over_pursuit_ci_high": v["over_pursuit_ci"][1]}
              for name, v in refs.items()]
     if rows:
-        _write(out / "scaling.csv", SCALING_FIELDS, rows)
+        _write_csv(out / "scaling.csv", SCALING_FIELDS, rows)
         draw_scaling(rows, out)
     return rows
 
 
 def draw_scaling(rows: list[dict], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = _plt().subplots(figsize=(7.5, 4.2))
     for k, method in enumerate(("zdrl", "vdn", "zdrl_midpoint")):
         pts = sorted((r for r in rows if r["series"] == method), key=lambda r: r["iterations"])
         if not pts:
@@ -110,7 +97,7 @@ def draw_scaling(rows: list[dict], out: Path) -> None:
         err = [[r["error_m"] - r["ci_low"] for r in pts], [r["ci_high"] - r["error_m"] for r in pts]]
         ax.errorbar(x, y, yerr=err, color=colour, marker=marker, capsize=3, lw=1.8,
                     label=f"{label} (seeds per point: {', '.join(str(r['n']) for r in pts)})")
-    for k, r in enumerate(r for r in rows if r["kind"] == "reference"):
+    for r in (r for r in rows if r["kind"] == "reference"):
         name = r["series"].split(" ")[0]
         style = REFERENCE_STYLE.get(name, (r["series"], "0.4", (0, (1, 1))))
         ax.axhline(r["error_m"], color=style[1], ls=style[2], lw=1.2, label=f"{r['series']}: {r['error_m']:.1f} m")
@@ -126,9 +113,7 @@ def draw_scaling(rows: list[dict], out: Path) -> None:
     ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.text(0.01, -0.02, f"Bars: 95 % interval, {INTERVAL_METHOD}. Lines: one policy on the same scenarios.",
              fontsize=7.5, color="0.2")
-    for ext in ("png", "pdf"):
-        fig.savefig(out / f"scaling.{ext}", dpi=160, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, out, "scaling")
 
 
 def run_state(path: Path) -> dict | None:
@@ -174,7 +159,7 @@ def main() -> None:
         if (path / "long_run.csv").exists():
             shutil.copyfile(path / "long_run.csv", out / f"{name}_seed{seed}_long_run.csv")
     for file, fields, rows in (("runs.csv", RUN_FIELDS, runs), ("curves.csv", CURVE_FIELDS, curves)):
-        _write(out / file, fields, rows)
+        _write_csv(out / file, fields, rows)
     if figure_runs:
         fig12_learning_curves(figure_runs, out)
     for row in scaling(out):
