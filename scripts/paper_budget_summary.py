@@ -1,7 +1,9 @@
 """The paper-budget runs (``scripts/reproduce_paper_budget.sh``) as small committed CSVs.
 
 Reads every ``ROOT/NAME/seedK`` run (``results.json`` when it has finished, else the evaluation
-history of its ``checkpoint.pt``) and writes into ``OUT``:
+history of its ``checkpoint.pt``), keeps each one's evaluations as ``OUT/NAME_seedK_results.json``
+(status, history, references, timings: what the files below are drawn from), takes the runs that
+``ROOT`` no longer holds from those files, and writes into ``OUT``:
 
 - ``runs.csv``: one row per run: name, seed, status (``finished`` / ``running``), iterations,
   frames, the last evaluation's mean / median error, CRLB and reward sum (256 scenarios), the
@@ -138,12 +140,20 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs, curves, figure_runs = [], [], []
+    states = {}
+    for path in sorted(out.glob("*_seed*_results.json")):  # kept from earlier machines
+        name, seed = re.fullmatch(r"(.+)_seed(\d+)_results", path.stem).groups()
+        states[name, int(seed)] = (path, json.loads(path.read_text()))
     for path in sorted(Path(args.root).glob("*/seed*")):
         state = run_state(path)
-        if state is None or not state["history"]:
-            continue
-        name, seed = path.parent.name, int(path.name.removeprefix("seed"))
+        if state is not None and state["history"]:
+            name, seed = path.parent.name, int(path.name.removeprefix("seed"))
+            states[name, seed] = (path, state)
+            (out / f"{name}_seed{seed}_results.json").write_text(json.dumps(state, default=float))
+            if (path / "long_run.csv").exists():
+                shutil.copyfile(path / "long_run.csv", out / f"{name}_seed{seed}_long_run.csv")
+    runs, curves, figure_runs = [], [], []
+    for (name, seed), (path, state) in sorted(states.items()):
         last = state["history"][-1]
         ref = state["reference"]
         runs.append({"name": name, "seed": seed, "status": state["status"], "iterations": last["iterations"],
@@ -156,8 +166,6 @@ def main() -> None:
         figure_runs.append(Run(path, None, {"algo": name, "seed": seed, "history": state["history"],
                                             "reference": state["reference"],
                                             "experiment": {"preset": "paper", "ci_level": 0.95}}))
-        if (path / "long_run.csv").exists():
-            shutil.copyfile(path / "long_run.csv", out / f"{name}_seed{seed}_long_run.csv")
     for file, fields, rows in (("runs.csv", RUN_FIELDS, runs), ("curves.csv", CURVE_FIELDS, curves)):
         _write_csv(out / file, fields, rows)
     if figure_runs:

@@ -12,8 +12,8 @@
 #   REPRO_SEEDS="0 1" bash scripts/reproduce_paper_budget.sh
 #   bash scripts/reproduce_paper_budget.sh --park     # before the machine goes away
 #
-# The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N), VDN, ZD-RL with the
-# midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
+# The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N) and VDN; then, per seed,
+# ZD-RL with the midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
 # benchmarks/zdrl_long_run.py, which also writes the loss and the quantile atoms' range every 5,000
 # iterations to the run's long_run.csv.
 set -euo pipefail
@@ -35,12 +35,12 @@ if [ "${1:-}" = --park ]; then
   done
   exit 0
 fi
-queue() {
+queue() {  # the paper's pair for every seed first, then the midpoint-grid variant
   for seed in $SEEDS; do
     echo "zdrl $seed paper"
     echo "vdn $seed"
-    echo "zdrl_midpoint $seed midpoint"
   done
+  for seed in $SEEDS; do echo "zdrl_midpoint $seed midpoint"; done
 }
 run_one() {
   name=$1 seed=$2; shift 2
