@@ -296,6 +296,7 @@ class TrainConfig:
     threads: int = 0  # torch CPU threads, 0 = torch default
     progress: bool = True
     max_minutes: Optional[float] = None  # stop (cleanly, with results) after this wall time
+    num_seeds: int = 1  # seeds seed .. seed+num_seeds-1 trained in one process, one folder each
 
 
 @dataclass
@@ -505,6 +506,7 @@ def validate_train_config(cfg: "RootConfig") -> None:
     check("gae_lambda", lambda a: 0 <= a.gae_lambda <= 1, "must lie in [0, 1]")
     check("passes", lambda a: a.passes >= 1, "must be >= 1 (coordinate-descent sweeps of the planner)")
     _check(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "must be >= 1")
+    _check(t.num_seeds >= 1, "train.num_seeds", t.num_seeds, "must be >= 1")
     _check(t.frames_per_batch >= cfg.num_envs and t.frames_per_batch % cfg.num_envs == 0,
            "train.frames_per_batch", t.frames_per_batch, f"must be a positive multiple of num_envs={cfg.num_envs}")
     _check(t.total_frames >= t.frames_per_batch, "train.total_frames", t.total_frames,

@@ -35,10 +35,13 @@ def _train(cfg: DictConfig) -> float:
     # caught here, inside the task, as Hydra would print a line of its own for a failed job
     with one_line_errors(sys.argv[1:]) if _ONE_LINE else contextlib.nullcontext():
         results = run(cfg, hydra_cfg.runtime.output_dir, choices=choices)
-    print(f"final eval: mean error {results['eval']['error_m']:.2f} m, median {results['eval']['error_median_m']:.2f} m, "
-          f"CRLB {results['eval']['crlb_m']:.2f} m | "
-          + ", ".join(f"{name} {ref['error_m']:.2f} m" for name, ref in results["reference"].items()))
-    return results["eval"]["error_m"]
+    runs = results if isinstance(results, list) else [results]  # train.num_seeds > 1: one per seed
+    for res in runs:
+        print(("" if len(runs) == 1 else f"seed {res['seed']} ")
+              + f"final eval: mean error {res['eval']['error_m']:.2f} m, median {res['eval']['error_median_m']:.2f} m, "
+              f"CRLB {res['eval']['crlb_m']:.2f} m | "
+              + ", ".join(f"{name} {ref['error_m']:.2f} m" for name, ref in res["reference"].items()))
+    return sum(res["eval"]["error_m"] for res in runs) / len(runs)  # a sweeper's objective: the seeds' mean
 
 
 def main() -> None:

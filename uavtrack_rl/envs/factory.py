@@ -11,11 +11,11 @@ from uavtrack_rl.envs.tracking import UAVTrackingEnv
 
 
 def make_env(cfg: Any, num_envs: int | None = None, device: Any = None, seed: int | None = None,
-             dtype: torch.dtype = torch.float32) -> UAVTrackingEnv:
+             dtype: torch.dtype = torch.float32, scenario_copies: int = 1) -> UAVTrackingEnv:
     """:class:`UAVTrackingEnv` from a root config (``DictConfig`` or :class:`~uavtrack_rl.config.RootConfig`).
 
     ``num_envs``, ``device`` and ``seed`` default to the config's ``num_envs``, ``device``, ``seed``.
-    The ``env`` and ``channel`` nodes are validated (types by the schema, ranges by
+    ``scenario_copies``: see :class:`UAVTrackingEnv`. The ``env`` and ``channel`` nodes are validated (types by the schema, ranges by
     :func:`uavtrack_rl.config.validate_env_config`) before anything is built.
     """
     env_cfg = to_structured(cfg.env, EnvConfig, "env")
@@ -23,7 +23,8 @@ def make_env(cfg: Any, num_envs: int | None = None, device: Any = None, seed: in
     num_envs = int(cfg.num_envs if num_envs is None else num_envs)
     device = cfg.device if device is None else device
     seed = int(cfg.seed if seed is None else seed)
-    return UAVTrackingEnv(env_cfg, channel_cfg, num_envs=num_envs, device=device, seed=seed, dtype=dtype)
+    return UAVTrackingEnv(env_cfg, channel_cfg, num_envs=num_envs, device=device, seed=seed, dtype=dtype,
+                          scenario_copies=scenario_copies)
 
 
 def compose_config(overrides: list[str] | None = None) -> Any:

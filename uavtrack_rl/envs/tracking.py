@@ -104,15 +104,23 @@ class UAVTrackingEnv(EnvBase):
         device: torch device of every tensor.
         seed: seed of the env's own generator.
         dtype: float dtype of positions and observations.
+        scenario_copies: ``C`` dividing ``num_envs``: every random draw (paths, starts, noise, shadowing)
+            is made for ``num_envs / C`` scenarios and repeated for each copy, so rows
+            ``c * num_envs / C + i`` all replay scenario ``i`` of an env of ``num_envs / C`` with the same
+            seed, draw for draw: C policies evaluated on the same scenarios in one rollout. Every
+            scenario then resets at once (an evaluation's episodes all end together).
     """
 
     batch_locked = True
 
     def __init__(self, env_cfg: EnvConfig, channel_cfg: ChannelConfig, num_envs: int = 1,
-                 device: Any = "cpu", seed: int = 0, dtype: torch.dtype = torch.float32):
+                 device: Any = "cpu", seed: int = 0, dtype: torch.dtype = torch.float32, scenario_copies: int = 1):
         validate_env_config(env_cfg, channel_cfg)
         if num_envs < 1:
             raise ValueError(f"invalid num_envs={num_envs!r}: must be >= 1")
+        if scenario_copies < 1 or num_envs % scenario_copies:
+            raise ValueError(f"invalid scenario_copies={scenario_copies!r}: must be >= 1 and divide num_envs={num_envs}")
+        self.scenario_copies = scenario_copies
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.cfg, self.channel_cfg, self.dtype = env_cfg, channel_cfg, dtype
         self.num_envs = num_envs
@@ -265,8 +273,26 @@ class UAVTrackingEnv(EnvBase):
         self._rng.manual_seed(0 if seed is None else int(seed))
 
     # ---------------------------------------------------------------- physics
+    def _copied(self, draw, n: int):
+        """``draw(n / C)`` with each of its tensors repeated ``C`` times along the rows (``scenario_copies``)."""
+        c = self.scenario_copies
+        if c == 1:
+            return draw(n)
+        out = draw(n // c)
+        if isinstance(out, Tensor):
+            return out.repeat(c, *[1] * (out.dim() - 1))
+        return tuple(x.repeat(c, *[1] * (x.dim() - 1)) for x in out)
+
+    def _normal(self, shape: torch.Size) -> Tensor:
+        """Standard normals of ``shape`` (rows first) from the env's generator."""
+        return self._copied(lambda n: torch.randn((n, *shape[1:]), generator=self._rng, device=self.device,
+                                                  dtype=self.dtype), shape[0])
+
     def _trajectories(self, n: int) -> Tensor:
         """``(n, V+1, 3)`` target paths for ``n`` new episodes (docs/model.md §3)."""
+        return self._copied(self._draw_trajectories, n)
+
+    def _draw_trajectories(self, n: int) -> Tensor:
         t = self.cfg.trajectory
         common = dict(dt_s=self.cfg.kinematics.dt_s, device=self.device, dtype=self.dtype)
         offset = None
@@ -303,12 +329,12 @@ class UAVTrackingEnv(EnvBase):
             fixed_snr_db=noise.fixed_snr_db, noise_dbm=sensing.noise_dbm,
             calib_distance_m=noise.calib_distance_m)
         true_sums = d0.unsqueeze(-1) + dm  # eq. 2
-        range_sums = true_sums + variance.sqrt() * torch.randn(
-            true_sums.shape, generator=self._rng, device=self.device, dtype=self.dtype)
+        range_sums = true_sums + variance.sqrt() * self._normal(true_sums.shape)
         _, tx_energy = transmit_energy(power_w, torch.exp(snr_db * _DB_TO_NEPER), payload_bits=sensing.payload_bits,
                                        bandwidth_hz=sensing.bandwidth_hz)  # eqs. 5-6
         link = bs_link(  # docs/model.md §7, eqs. 7-12
-            passive, self._bs_position, generator=self._rng, X=ch.los_x, Y=ch.los_y,
+            passive, self._bs_position, generator=self._rng, noise=self._normal(passive.shape[:-1]),
+            X=ch.los_x, Y=ch.los_y,
             eta_los_db=ch.eta_los_db, eta_nlos_db=ch.eta_nlos_db, mu_los=ch.mu_los, mu_nlos=ch.mu_nlos,
             carrier_hz=cfg.link.carrier_hz, shadow_var_los_db2=ch.shadow_var_los_db2,
             shadow_var_nlos_db2=ch.shadow_var_nlos_db2, tx_power_w=cfg.link.tx_power_w,
@@ -453,11 +479,13 @@ class UAVTrackingEnv(EnvBase):
             idx = tensordict.get("_reset").reshape(e).nonzero().squeeze(-1)
         if idx.numel():
             cfg, init = self.cfg, self.cfg.init
+            if self.scenario_copies > 1 and idx.numel() != e:
+                raise RuntimeError("an env with scenario_copies > 1 resets all its scenarios at once")
             path = self._trajectories(idx.numel())
-            pos, heading, _ = sample_start(
-                path[:, 0], self.n_agents, mode=init.mode, radius_m=init.radius_m,
+            pos, heading = self._copied(lambda n: sample_start(
+                path[:n, 0], self.n_agents, mode=init.mode, radius_m=init.radius_m,
                 distance_m=init.distance_m, l_min_m=cfg.constraints.l_min_m, z_min_m=cfg.kinematics.z_min_m,
-                min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)
+                min_planarity=init.min_planarity, max_tries=init.max_tries, generator=self._rng)[:2], idx.numel())
             # Slot 0 is sensed at full power so the BS has a first estimate (docs/model.md §6.4 fallback).
             full_power, start_d = self._power_levels[-1].expand(idx.numel()), distance(pos, path[:, :1])
             meas = self._measure(pos, path[:, 0], full_power, None, start_d)

@@ -2,7 +2,8 @@
 
 A multirun folder is what ``python train.py -m +experiment=NAME`` writes: ``multirun.yaml`` (the
 sweep: ``hydra.sweeper.params`` plus the command line) and one sub-folder per job with ``.hydra/``
-and, once the job has finished, ``results.json``. :func:`load_multirun` checks that every job asked
+and, once the job has finished, ``results.json`` (a ``train.num_seeds=K`` job: ``seed<s>/results.json``
+for each of its K seeds, read as K runs). :func:`load_multirun` checks that every job asked
 for has finished, that all runs belong to one experiment, budget and sweep mode, and raises
 :class:`MultirunError` with a one-line message saying what is missing or mixed otherwise.
 """
@@ -106,10 +107,12 @@ def load_multirun(multirun_dir: str | Path, experiments: Sequence[str]) -> list[
     runs, unfinished = [], []
     for job_dir in job_dirs:
         number = _job_number(job_dir)
-        if not (job_dir / RESULTS).exists():
+        seeds = sorted(job_dir.glob(f"seed*/{RESULTS}"))  # a train.num_seeds job: one run per seed folder
+        if not (job_dir / RESULTS).exists() and not seeds:
             unfinished.append(number if number is not None else job_dir.name)
             continue
-        runs.append(Run(job_dir, number, json.loads((job_dir / RESULTS).read_text())))
+        for path in seeds or [job_dir / RESULTS]:
+            runs.append(Run(path.parent, number, json.loads(path.read_text())))
     if expected is not None:
         found = {r.job for r in runs}
         missing = [i for i in range(len(expected)) if i not in found]

@@ -81,6 +81,7 @@ def bs_link(
     bs_position: Tensor,
     *,
     generator: torch.Generator | None,
+    noise: Tensor | None = None,
     X: float = 11.9,
     Y: float = 0.13,
     eta_los_db: float = 1.0,
@@ -111,6 +112,7 @@ def bs_link(
         passive_positions: ``(E, M, 3)`` (m).
         bs_position: ``(3,)`` or ``(E, 3)`` (m).
         generator: random source of the shadowing (``None`` = torch's global generator).
+        noise: ``(E, M)`` the shadowing's standard normals, instead of drawing them from ``generator``.
         X, Y: LoS-probability constants of eq. 9.
         eta_los_db, eta_nlos_db: excess losses (dB).
         mu_los, mu_nlos: path-loss exponents.
@@ -137,7 +139,8 @@ def bs_link(
     # N(0, P^2 var_LoS + (1 - P)^2 var_NLoS): one normal draw per report instead of two.
     shadow_std = torch.sqrt(p_los.square() * shadow_var_los_db2
                             + (1.0 - p_los).square() * shadow_var_nlos_db2)
-    noise = torch.randn(distance.shape, generator=generator, dtype=distance.dtype, device=distance.device)
+    if noise is None:
+        noise = torch.randn(distance.shape, generator=generator, dtype=distance.dtype, device=distance.device)
     path_loss_db = torch.addcmul(mean_loss, shadow_std, noise)  # eq. 10
     snr_db = 10.0 * math.log10(tx_power_w / noise_power_w(noise_dbm)) - path_loss_db  # eq. 11
     snr_linear = torch.exp(snr_db * (math.log(10.0) / 10.0))

@@ -6,10 +6,27 @@ from typing import Any, Callable
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from uavtrack_rl.algorithms.scripted import FixedMovePolicy
 from uavtrack_rl.envs import UAVTrackingEnv
+
+
+class BlockPolicies(TensorDictModuleBase):
+    """K policies acting on consecutive row blocks of one batched env: policy ``k`` on rows
+    ``k*rows .. (k+1)*rows``; the blocks' outputs are concatenated back into the input."""
+
+    def __init__(self, policies: list[Callable[[TensorDictBase], TensorDictBase]], rows: int):
+        super().__init__()
+        self.policies, self.rows = list(policies), rows
+        self.in_keys = list(getattr(policies[0], "in_keys", []))
+        self.out_keys = list(getattr(policies[0], "out_keys", []))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        r = self.rows
+        out = torch.cat([policy(tensordict[k * r:(k + 1) * r]) for k, policy in enumerate(self.policies)])
+        return tensordict.update(out)
 
 
 def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env: UAVTrackingEnv, seed: int
@@ -27,6 +44,25 @@ def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env: UAVTrackin
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(env.cfg.episode_slots, policy, break_when_any_done=False)
+    return rollout_metrics(rollout), rollout
+
+
+def evaluate_copies(policies: list[Callable[[TensorDictBase], TensorDictBase]], env: UAVTrackingEnv, seed: int
+                    ) -> list[tuple[dict[str, float], TensorDictBase]]:
+    """:func:`evaluate` of K policies in one rollout: ``env`` holds K copies of the scenarios
+    (``scenario_copies = K``), policy ``k`` flies copy ``k``; each gets the metrics and rollout that
+    :func:`evaluate` on one copy alone gives."""
+    k = len(policies)
+    if env.scenario_copies != k:
+        raise ValueError(f"evaluate_copies: {k} policies need an env with scenario_copies={k}, "
+                         f"not {env.scenario_copies}")
+    rows = env.num_envs // k
+    _, rollout = evaluate(BlockPolicies(policies, rows), env, seed)
+    return [(rollout_metrics(part), part) for part in (rollout[i * rows:(i + 1) * rows] for i in range(k))]
+
+
+def rollout_metrics(rollout: TensorDictBase) -> dict[str, float]:
+    """:func:`evaluate`'s metrics of a greedy rollout ``(E, V)``."""
     nxt = rollout.get("next")
     error = nxt.get("error_m").flatten().double()
     metrics: dict[str, Any] = {
@@ -39,7 +75,7 @@ def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env: UAVTrackin
         "failure_rate": nxt.get("localization_failed").double().mean().item(),
         "outage_rate": nxt.get("outage").double().mean().item(),
     }
-    return metrics, rollout
+    return metrics
 
 
 def fixed_move_errors(env: UAVTrackingEnv, seed: int) -> torch.Tensor:

@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
+from tensordict import TensorDictBase
 from tqdm.auto import tqdm
 
 from uavtrack_rl.algorithms import Algorithm, build_algorithm
@@ -62,6 +63,8 @@ class Trainer:
         self.history: list[dict[str, Any]] = []
         self.reference: dict[str, dict[str, float]] = {}
         self.extra_results: dict[str, Any] = {}  # what results.json adds after training (an experiment's scenarios)
+        self.figures = True  # the trajectory figure at every evaluation (else at the first and the last only)
+        self.eval_due = False  # whether the last batch was followed by an evaluation (after_batch)
         self.optimizer = None
         self.loop = None
         if self.algo.trainable:
@@ -91,7 +94,9 @@ class Trainer:
             self.logger.log_scalar(f"{group}/by_frames/{key}", value, step=frames)
 
     # -------------------------------------------------------- checkpoints
-    def save_checkpoint(self) -> None:
+    def save_checkpoint(self, replace_now: bool = True) -> None:
+        """Write ``checkpoint.pt`` atomically (a kill never leaves half of one); ``replace_now=False``
+        leaves it as ``checkpoint.pt.tmp`` for the caller to rename."""
         state = {
             "counters": dict(self.counters), "history": self.history, "reference": self.reference,
             "timers": dict(self.timers),
@@ -107,7 +112,8 @@ class Trainer:
             state["target_counter"] = getattr(self.algo.target_updater, "counter", 0)
         tmp = self.run_dir / (CHECKPOINT + ".tmp")
         torch.save(state, tmp)
-        os.replace(tmp, self.run_dir / CHECKPOINT)  # atomic: a kill never leaves half a checkpoint
+        if replace_now:
+            os.replace(tmp, self.run_dir / CHECKPOINT)
 
     def load_checkpoint(self, state: dict[str, Any] | None = None) -> dict[str, Any]:
         """Restore from ``state`` (a loaded checkpoint) or from ``run_dir``'s checkpoint."""
@@ -130,8 +136,15 @@ class Trainer:
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy, tag: str | None = "eval", figure: bool = True) -> dict[str, float]:
+        """``policy`` on the fixed evaluation scenarios; logged under ``tag`` (with the trajectory figure)."""
         t0 = time.perf_counter()
         metrics, rollout = evaluate(policy, self.eval_env, self.cfg.train.eval_seed)
+        return self.record_evaluation(metrics, rollout, time.perf_counter() - t0, tag, figure)
+
+    def record_evaluation(self, metrics: dict[str, float], rollout: TensorDictBase, seconds: float,
+                          tag: str | None = "eval", figure: bool = True) -> dict[str, float]:
+        """An evaluation's metrics and rollout logged under ``tag``; ``seconds`` of it into ``eval_s``."""
+        t0 = time.perf_counter() - seconds
         if tag is not None:
             self._log(tag, metrics)
             if figure:
@@ -152,71 +165,96 @@ class Trainer:
                 self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
 
     # ------------------------------------------------------------- training
-    def train(self) -> dict[str, Any]:
-        """Run (or continue) training; returns the ``results.json`` content."""
-        from torchrl.collectors import Collector
-
-        cfg, t = self.cfg, self.cfg.train
+    def begin(self, first_evaluation: bool = True) -> float | None:
+        """Before the first batch: the references and (``first_evaluation``) the first evaluation
+        where the run has none. Returns the ``perf_counter`` origin of the run's wall time (resumed
+        runs go on counting), or None for a scripted method, which is then evaluated and done."""
         start = time.perf_counter() - self.timers["wall_s"]
         if not self.reference:
             self.reference_policies()
         if not self.algo.trainable:  # scripted: evaluation only
             # A scripted policy is shaped by its env: build it again on the evaluation env.
-            policy = build_algorithm(self.eval_env, self.cfg.algo, t.total_frames).policy
+            policy = build_algorithm(self.eval_env, self.cfg.algo, self.cfg.train.total_frames).policy
             self.history.append({**self.counters, **self.evaluate(policy)})
             self.timers["wall_s"] = time.perf_counter() - start
-            return self.write_results()
-        if not self.history:
+            return None
+        if not self.history and first_evaluation:
             self.history.append({**self.counters, **self.evaluate(self.algo.policy)})
-        # Whole batches only, so the frame counter ends exactly at a multiple of frames_per_batch.
-        remaining = (t.total_frames - self.counters["frames"]) // t.frames_per_batch * t.frames_per_batch
+        return start
+
+    def remaining_frames(self) -> int:
+        """Frames still to collect, whole batches only (the frame counter ends exactly at a multiple
+        of ``frames_per_batch``)."""
+        t = self.cfg.train
+        return max(0, (t.total_frames - self.counters["frames"]) // t.frames_per_batch * t.frames_per_batch)
+
+    def after_batch(self, data: TensorDictBase, collect_s: float, start: float, together: bool = False) -> bool:
+        """One collected batch ``(E, T)`` through the loop, then the schedule: counters, logs, the
+        evaluation and checkpoint due. ``collect_s`` is this run's share of the collection time.
+        Returns whether training ends after it (the budget or ``train.max_minutes`` is reached);
+        the final checkpoint is then :meth:`finish`'s. ``together``: the caller runs the evaluation
+        due (``self.eval_due``) and saves the checkpoint due, as
+        :class:`~uavtrack_rl.training.seeds.SeedRuns` does for all its seeds at once."""
+        t = self.cfg.train
+        t1 = time.perf_counter()
+        self.timers["collect_s"] += collect_s
+        n = data.numel()
+        finished, logs = self.loop.process(data)
+        self.timers["update_s"] += time.perf_counter() - t1
+        self.counters["frames"] += n
+        self.counters["batches"] += 1
+        self.counters["episodes"] += finished
+        logs.update(episodes=self.counters["episodes"], reward=data.get(("next", "reward")).mean().item())
+        self._log("train", logs)
+        b = self.counters["batches"]
+        out_of_time = t.max_minutes is not None and time.perf_counter() - start > 60 * t.max_minutes
+        last = self.counters["frames"] + t.frames_per_batch > t.total_frames or out_of_time
+        self.eval_due = b % t.eval_every_batches == 0 or last
+        if self.eval_due and not together:
+            self.history.append({**self.counters, **self.evaluate(self.algo.policy, figure=self.figures or last)})
+        self.timers["wall_s"] = time.perf_counter() - start
+        self._log("time", self.timers)
+        if not together and b % t.checkpoint_every_batches == 0 and not last:  # the last one: finish
+            self.save_checkpoint()
+        return last
+
+    def finish(self, start: float) -> dict[str, Any]:
+        """After the last batch: the wall time, the final checkpoint and ``results.json``."""
+        self.timers["wall_s"] = time.perf_counter() - start
+        self.save_checkpoint()
+        return self.write_results()
+
+    def train(self) -> dict[str, Any]:
+        """Run (or continue) training; returns the ``results.json`` content."""
+        from torchrl.collectors import Collector
+
+        t = self.cfg.train
+        start = self.begin()
+        if start is None:
+            return self.write_results()
+        remaining = self.remaining_frames()
         collector = None
         if remaining > 0:
             collector = Collector(self.env, self.algo.exploration_policy, frames_per_batch=t.frames_per_batch,
                                   total_frames=remaining, auto_register_policy_transforms=False,
                                   device=self.env.device)
         bar = tqdm(total=t.total_frames, initial=self.counters["frames"], unit="frame", disable=not t.progress,
-                   dynamic_ncols=True, desc=f"{cfg.algo.name}")
-        last_eval = self.history[-1]
-        batches = iter(collector or [])
+                   dynamic_ncols=True, desc=f"{self.cfg.algo.name}")
         try:
-            while True:
-                t0 = time.perf_counter()
-                data = next(batches, None)
-                t1 = time.perf_counter()
-                if data is None:
-                    break
-                self.timers["collect_s"] += t1 - t0
-                n = data.numel()
-                finished, logs = self.loop.process(data)
-                self.timers["update_s"] += time.perf_counter() - t1
-                self.counters["frames"] += n
-                self.counters["batches"] += 1
-                self.counters["episodes"] += finished
-                logs.update(episodes=self.counters["episodes"], reward=data.get(("next", "reward")).mean().item())
-                self._log("train", logs)
-                b = self.counters["batches"]
-                out_of_time = t.max_minutes is not None and time.perf_counter() - start > 60 * t.max_minutes
-                last = self.counters["frames"] + t.frames_per_batch > t.total_frames or out_of_time
-                if b % t.eval_every_batches == 0 or last:
-                    last_eval = {**self.counters, **self.evaluate(self.algo.policy)}
-                    self.history.append(last_eval)
-                self.timers["wall_s"] = time.perf_counter() - start
-                self._log("time", self.timers)
-                if b % t.checkpoint_every_batches == 0 and not last:  # the last one is saved below
-                    self.save_checkpoint()
-                bar.update(n)
-                bar.set_postfix(it=self.counters["iterations"], err=f"{last_eval['error_m']:.1f}m",
+            t0 = time.perf_counter()
+            for data in collector or []:
+                last = self.after_batch(data, time.perf_counter() - t0, start)
+                bar.update(data.numel())
+                bar.set_postfix(it=self.counters["iterations"], err=f"{self.history[-1]['error_m']:.1f}m",
                                 collect_fps=f"{self.counters['frames'] / max(self.timers['collect_s'], 1e-9):.0f}")
-                if out_of_time:
+                if last:
                     break
+                t0 = time.perf_counter()
         finally:
             bar.close()
             if collector is not None:
                 collector.shutdown()
-        self.timers["wall_s"] = time.perf_counter() - start
-        self.save_checkpoint()
-        return self.write_results()
+        return self.finish(start)
 
     def write_results(self) -> dict[str, Any]:
         """Write ``run_dir/results.json`` (the only writer of it) and return its content: the
@@ -258,7 +296,9 @@ def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
     or command-line argument that named the directory)."""
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
-        raise FileNotFoundError(f"invalid config value {key}={str(run_dir)!r}: no {CHECKPOINT} there")
+        seeds = sorted(p.parent.name for p in Path(run_dir).glob(f"seed*/{CHECKPOINT}"))
+        hint = f" (a train.num_seeds run: each of its seed folders {seeds} is a run)" if seeds else ""
+        raise FileNotFoundError(f"invalid config value {key}={str(run_dir)!r}: no {CHECKPOINT} there{hint}")
     try:
         return torch.load(path, weights_only=True)  # never unpickles code: safe for runs made by others
     except Exception as err:  # torch raises UnpicklingError (and others) for objects it will not load
@@ -294,29 +334,59 @@ def run(cfg: Any, run_dir: str | Path, choices: dict[str, str] | None = None) ->
     already holds a checkpoint of the same configuration continues from it (a requeued or restarted
     cluster job). After training, an experiment's scenarios are evaluated into ``results.json``
     (:func:`uavtrack_rl.training.sweep.experiment_results`); ``choices`` are Hydra's config-group
-    choices, recorded there."""
-    state = None
+    choices, recorded there. With ``train.num_seeds = K > 1`` the K seeds train in one process into
+    ``run_dir/seed<s>/`` (:class:`~uavtrack_rl.training.seeds.SeedRuns`) and the list of their
+    results comes back; ``resume=<run_dir>`` continues all of them, ``resume=<run_dir>/seed<s>`` one
+    alone."""
+    from uavtrack_rl.training.seeds import SeedRuns, seed_config, seed_dirs
+
     if cfg.resume:
         run_dir = Path(cfg.resume)
-        state = read_checkpoint(run_dir)
-        cfg = OmegaConf.create(state["config"])
+        if not (run_dir / CHECKPOINT).exists() and any(run_dir.glob(f"seed*/{CHECKPOINT}")):
+            cfg = _seeds_root_config(run_dir)  # a K-seed run's folder
+        else:
+            cfg = OmegaConf.create(read_checkpoint(run_dir)["config"])
         cfg.resume = str(run_dir)
-    elif cfg.get("auto_resume", True) and (Path(run_dir) / CHECKPOINT).exists():
-        state = read_checkpoint(run_dir, key="hydra.run.dir")
-        diff = _config_difference(state["config"], asdict(to_structured(cfg)))
-        if diff is not None:
-            raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: it holds a checkpoint of "
-                             f"another configuration ({diff}); use a new run directory, continue it with "
-                             f"resume={run_dir}, or set auto_resume=false to start it over")
-    trainer = Trainer(cfg, run_dir, resume=state or False)
-    points = sweep.plan(trainer.cfg)  # every evaluation point validated before training
-    if trainer.algo.trainable:
-        trainer.logger.log_hparams(_flat_hparams(asdict(trainer.cfg)))
-    results = trainer.train()
-    if trainer.cfg.experiment.name is None:  # a single run: results.json as training wrote it
-        return results
-    trainer.extra_results = sweep.experiment_results(trainer.cfg, trainer.algo, points, choices)
-    return trainer.write_results()
+    structured = to_structured(cfg)
+    seeds = [(structured.seed, Path(run_dir))]
+    if structured.train.num_seeds > 1:
+        seeds = seed_dirs(run_dir, structured)
+    states = [None] * len(seeds)
+    for i, (seed, path) in enumerate(seeds):
+        if (path / CHECKPOINT).exists() and (cfg.resume or cfg.get("auto_resume", True)):
+            states[i] = read_checkpoint(path, key="resume" if cfg.resume else "hydra.run.dir")
+            diff = _config_difference(states[i]["config"], asdict(seed_config(structured, seed)))
+            if diff is not None and not cfg.resume:
+                raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: {path} holds a checkpoint "
+                                 f"of another configuration ({diff}); use a new run directory, continue it with "
+                                 f"resume={path}, or set auto_resume=false to start it over")
+    if any(state is not None for state in states) and not all(state is not None for state in states):
+        missing = [str(path) for (_, path), state in zip(seeds, states) if state is None]
+        raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: some seeds of this "
+                         f"train.num_seeds={len(seeds)} run have a checkpoint and {missing} have none")
+    multi = SeedRuns(cfg, run_dir, states if states[0] is not None else None) if len(seeds) > 1 else None
+    trainers = multi.trainers if multi else [Trainer(cfg, run_dir, resume=states[0] or False)]
+    points = [sweep.plan(tr.cfg) for tr in trainers]  # every evaluation point validated before training
+    for tr in trainers:
+        if tr.algo.trainable:
+            tr.logger.log_hparams(_flat_hparams(asdict(tr.cfg)))
+    all_results = multi.train() if multi else [trainers[0].train()]
+    if structured.experiment.name is not None:
+        for i, tr in enumerate(trainers):
+            tr.extra_results = sweep.experiment_results(tr.cfg, tr.algo, points[i], choices)
+            all_results[i] = tr.write_results()
+    return all_results if multi else all_results[0]
+
+
+def _seeds_root_config(run_dir: Path) -> Any:
+    """The config of the K-seed run in ``run_dir`` (``resume=<its folder>``), from its seeds' checkpoints."""
+    found = sorted(int(p.parent.name.removeprefix("seed")) for p in run_dir.glob(f"seed*/{CHECKPOINT}"))
+    cfg = OmegaConf.create(read_checkpoint(run_dir / f"seed{found[0]}")["config"])
+    if found != list(range(found[0], found[0] + len(found))):
+        raise ValueError(f"invalid config value resume={str(run_dir)!r}: its seed folders {found} are not "
+                         "consecutive seeds of one train.num_seeds run")
+    cfg.train.num_seeds = len(found)
+    return cfg
 
 
 __all__ = ["Trainer", "run"]
