@@ -123,15 +123,15 @@ def test_the_package_has_no_import_cycle():
 def test_the_graph_sees_function_level_relative_and_re_exported_imports():
     """The rules on checkable cases: a function-level import (``trainer.read_checkpoint`` is
     imported inside ``evaluate``'s functions), a relative import (``localization/__init__`` imports
-    ``.crlb``), a ``from package import submodule`` (``trainer`` imports ``training.sweep``), a
+    ``.crlb``), a ``from package import submodule`` (``entry`` imports ``training.sweep``), a
     re-exported name (``training.loops`` imports ``Algorithm`` from ``uavtrack_rl.algorithms``) and
     a non-ancestor package run first (``evaluate`` -> ``uavtrack_rl.training``)."""
     graph = import_graph()
     assert "uavtrack_rl.training.trainer" in graph["uavtrack_rl.evaluate"]
     assert "uavtrack_rl.training" in graph["uavtrack_rl.evaluate"]
     assert "uavtrack_rl.localization.crlb" in graph["uavtrack_rl.localization"]
-    assert "uavtrack_rl.training.sweep" in graph["uavtrack_rl.training.trainer"]
-    assert "uavtrack_rl.training" not in graph["uavtrack_rl.training.trainer"]  # its own package
+    assert "uavtrack_rl.training.sweep" in graph["uavtrack_rl.training.entry"]
+    assert "uavtrack_rl.training" not in graph["uavtrack_rl.training.entry"]  # its own package
     assert "uavtrack_rl.algorithms" in graph["uavtrack_rl.training.loops"]
     assert "uavtrack_rl.training.trainer" not in graph["uavtrack_rl.training.sweep"]
 

@@ -20,7 +20,7 @@ from uavtrack_rl.figures.runs import load_multirun
 from uavtrack_rl.training import RESULTS, Trainer
 from uavtrack_rl.training.evaluation import evaluate, evaluate_copies
 from uavtrack_rl.training.seeds import SeedRuns
-from uavtrack_rl.training.trainer import run
+from uavtrack_rl.training.entry import run
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = ["preset=smoke", "train.threads=1"]

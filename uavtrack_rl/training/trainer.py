@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from tqdm.auto import tqdm
 
@@ -25,7 +24,6 @@ from uavtrack_rl.algorithms import Algorithm, build_algorithm
 from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy, estimate_planner
 from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import make_env
-from uavtrack_rl.training import sweep
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
 from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
 
@@ -279,18 +277,6 @@ class Trainer:
         return results
 
 
-def _flat_hparams(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested config -> ``{"a.b": scalar}`` as TensorBoard's hparams need (lists and None as text)."""
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flat_hparams(value, name + "."))
-        else:
-            flat[name] = value if isinstance(value, (int, float, str, bool)) else str(value)
-    return flat
-
-
 def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
     """The checkpoint of ``run_dir``; a missing or unsafe one is a bad value of ``key`` (the config key
     or command-line argument that named the directory)."""
@@ -307,86 +293,4 @@ def read_checkpoint(run_dir: str | Path, key: str = "resume") -> dict[str, Any]:
                          f"{str(err).splitlines()[0]})") from err
 
 
-# Keys that may differ between a run's checkpoint and the config that finds it (auto_resume).
-_RUNTIME_KEYS = ("resume", "auto_resume", "device")
-_RUNTIME_TRAIN_KEYS = ("threads", "progress", "max_minutes")
-
-
-def _config_difference(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> str | None:
-    """The first key whose value differs between two config trees (``a.b: old -> new``), or None."""
-    for key in sorted(set(saved) | set(current)):
-        path = f"{prefix}{key}"
-        if path in _RUNTIME_KEYS or (prefix == "train." and key in _RUNTIME_TRAIN_KEYS):
-            continue
-        a, b = saved.get(key), current.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            diff = _config_difference(a, b, path + ".")
-            if diff:
-                return diff
-        elif a != b:
-            return f"{path}: {a!r} -> {b!r}"
-    return None
-
-
-def run(cfg: Any, run_dir: str | Path, choices: dict[str, str] | None = None) -> dict[str, Any]:
-    """Entry point of ``train.py``: a new run in ``run_dir``, or ``cfg.resume`` continued in place
-    with the configuration it was started with. With ``auto_resume`` (default) a ``run_dir`` that
-    already holds a checkpoint of the same configuration continues from it (a requeued or restarted
-    cluster job). After training, an experiment's scenarios are evaluated into ``results.json``
-    (:func:`uavtrack_rl.training.sweep.experiment_results`); ``choices`` are Hydra's config-group
-    choices, recorded there. With ``train.num_seeds = K > 1`` the K seeds train in one process into
-    ``run_dir/seed<s>/`` (:class:`~uavtrack_rl.training.seeds.SeedRuns`) and the list of their
-    results comes back; ``resume=<run_dir>`` continues all of them, ``resume=<run_dir>/seed<s>`` one
-    alone."""
-    from uavtrack_rl.training.seeds import SeedRuns, seed_config, seed_dirs
-
-    if cfg.resume:
-        run_dir = Path(cfg.resume)
-        if not (run_dir / CHECKPOINT).exists() and any(run_dir.glob(f"seed*/{CHECKPOINT}")):
-            cfg = _seeds_root_config(run_dir)  # a K-seed run's folder
-        else:
-            cfg = OmegaConf.create(read_checkpoint(run_dir)["config"])
-        cfg.resume = str(run_dir)
-    structured = to_structured(cfg)
-    seeds = [(structured.seed, Path(run_dir))]
-    if structured.train.num_seeds > 1:
-        seeds = seed_dirs(run_dir, structured)
-    states = [None] * len(seeds)
-    for i, (seed, path) in enumerate(seeds):
-        if (path / CHECKPOINT).exists() and (cfg.resume or cfg.get("auto_resume", True)):
-            states[i] = read_checkpoint(path, key="resume" if cfg.resume else "hydra.run.dir")
-            diff = _config_difference(states[i]["config"], asdict(seed_config(structured, seed)))
-            if diff is not None and not cfg.resume:
-                raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: {path} holds a checkpoint "
-                                 f"of another configuration ({diff}); use a new run directory, continue it with "
-                                 f"resume={path}, or set auto_resume=false to start it over")
-    if any(state is not None for state in states) and not all(state is not None for state in states):
-        missing = [str(path) for (_, path), state in zip(seeds, states) if state is None]
-        raise ValueError(f"invalid config value hydra.run.dir={str(run_dir)!r}: some seeds of this "
-                         f"train.num_seeds={len(seeds)} run have a checkpoint and {missing} have none")
-    multi = SeedRuns(cfg, run_dir, states if states[0] is not None else None) if len(seeds) > 1 else None
-    trainers = multi.trainers if multi else [Trainer(cfg, run_dir, resume=states[0] or False)]
-    points = [sweep.plan(tr.cfg) for tr in trainers]  # every evaluation point validated before training
-    for tr in trainers:
-        if tr.algo.trainable:
-            tr.logger.log_hparams(_flat_hparams(asdict(tr.cfg)))
-    all_results = multi.train() if multi else [trainers[0].train()]
-    if structured.experiment.name is not None:
-        for i, tr in enumerate(trainers):
-            tr.extra_results = sweep.experiment_results(tr.cfg, tr.algo, points[i], choices)
-            all_results[i] = tr.write_results()
-    return all_results if multi else all_results[0]
-
-
-def _seeds_root_config(run_dir: Path) -> Any:
-    """The config of the K-seed run in ``run_dir`` (``resume=<its folder>``), from its seeds' checkpoints."""
-    found = sorted(int(p.parent.name.removeprefix("seed")) for p in run_dir.glob(f"seed*/{CHECKPOINT}"))
-    cfg = OmegaConf.create(read_checkpoint(run_dir / f"seed{found[0]}")["config"])
-    if found != list(range(found[0], found[0] + len(found))):
-        raise ValueError(f"invalid config value resume={str(run_dir)!r}: its seed folders {found} are not "
-                         "consecutive seeds of one train.num_seeds run")
-    cfg.train.num_seeds = len(found)
-    return cfg
-
-
-__all__ = ["Trainer", "run"]
+__all__ = ["Trainer", "read_checkpoint", "CHECKPOINT", "RESULTS"]
