@@ -16,6 +16,10 @@ Beside random, pursuit and the planner it evaluates the best open-loop fixed-mov
 move shared by the passive UAVs, ``n_moves ** 2`` pairs), chosen on ``--selection-episodes``
 training scenarios (``--selection-seed``, not the evaluation's) and judged on the large set.
 
+``--merge FILE`` continues an earlier result (its last line, the same scenarios): the runs it holds
+are kept as they are, only the others are evaluated, and the groups cover both (a study whose runs
+finish on different machines; the references are evaluated again, identically).
+
 ``--agreement`` adds each run's share of UAV decisions that equal the planner's in the states its
 own greedy policy visits (``algo.teacher=planner``'s imitation, or any run's). Run:
 ``python benchmarks/large_eval.py RUN_DIR... [--episodes 8192] [--seed 777] [--spread] [--agreement]``.
@@ -111,7 +115,12 @@ def main() -> None:
     parser.add_argument("--spread", action="store_true", help="also the references on 12 sets of 128 scenarios")
     parser.add_argument("--agreement", action="store_true",
                         help="also each run's share of UAV decisions equal to the planner's on its own states")
+    parser.add_argument("--merge", type=Path, help="an earlier result (JSON) whose runs are kept, not evaluated again")
     args = parser.parse_args()
+    earlier = json.loads(args.merge.read_text()) if args.merge and args.merge.exists() else None
+    if earlier is not None and (earlier["episodes"], earlier["seed"]) != (args.episodes, args.seed):
+        raise SystemExit(f"--merge {args.merge}: its scenarios ({earlier['episodes']}, seed {earlier['seed']}) "
+                         f"are not --episodes {args.episodes} --seed {args.seed}")
     torch.set_num_threads(args.threads)
     cfg, _ = load_policy_factory(args.runs[0])
     env = make_env(cfg, num_envs=args.episodes, seed=args.seed)
@@ -139,15 +148,27 @@ def main() -> None:
         r, rlo, rhi = bootstrap(per_scenario, pursuit)
         result["policies"][name] = {"error_m": m, "ci": [lo, hi], "over_pursuit": r, "over_pursuit_ci": [rlo, rhi],
                                     **extra}
-        print(f"{name:48s} {m:6.2f} [{lo:6.2f}, {hi:6.2f}]   {r:5.3f} [{rlo:5.3f}, {rhi:5.3f}]   median "
-              f"{extra['error_median_m']:.2f}, CRLB {extra['crlb_m']:.2f}", flush=True)
+        show(name, result["policies"][name])
         return m
+
+    def show(name: str, entry: dict, note: str = "") -> None:
+        (lo, hi), (rlo, rhi) = entry["ci"], entry["over_pursuit_ci"]
+        print(f"{name:48s} {entry['error_m']:6.2f} [{lo:6.2f}, {hi:6.2f}]   {entry['over_pursuit']:5.3f} "
+              f"[{rlo:5.3f}, {rhi:5.3f}]   median {entry['error_median_m']:.2f}, CRLB {entry['crlb_m']:.2f}{note}",
+              flush=True)
 
     for name, (per_scenario, extra) in errors.items():
         report(name, per_scenario, extra)
     groups: dict[str, list[float]] = defaultdict(list)
+    for run, kept in (earlier or {}).get("policies", {}).items():
+        if group_of(run) in earlier.get("groups", {}):  # a run's entry, not a reference's
+            result["policies"][run] = kept
+            groups[group_of(run)].append(kept["error_m"])
+            show(run, kept, f" (kept from {args.merge})")
     envs = {repr(cfg.env.obs): env}  # the observation options change no draw: the same scenarios and noise
     for run in args.runs:
+        if run in result["policies"]:
+            continue
         run_cfg, policy_for = load_policy_factory(run)
         if replace(run_cfg.env, obs=cfg.env.obs) != cfg.env or run_cfg.channel != cfg.channel:
             raise SystemExit(f"{run}: its scenario differs from {args.runs[0]}'s (beyond env.obs); "

@@ -5,7 +5,9 @@
 # time; the 200,064-iteration point is scripts/reproduce_paper_budget.sh's. Then every final
 # policy, random, pursuit, the planner and the best fixed move are evaluated on 8,192 fresh
 # scenarios (benchmarks/large_eval.py) into docs/figures/paper_budget/scaling_ITERATIONS.json.
-# Resumable: a finished run (DONE) is skipped, and so is an evaluation that holds every finished run.
+# Resumable: a finished run (DONE) is skipped, and so is an evaluation that holds every finished run;
+# after each seed's pair its runs are evaluated and merged into the JSON (large_eval.py --merge), so a
+# study can go on later, on another machine, with the seeds still missing (REPRO_SEEDS).
 #
 #   bash scripts/budget_scaling.sh                      # 320 3200 32000
 #   REPRO_BUDGETS="320 3200" bash scripts/budget_scaling.sh
@@ -29,15 +31,18 @@ export -f train_one
 export ROOT
 for iterations in $BUDGETS; do
   mkdir -p "$ROOT/it$iterations"
-  for seed in $SEEDS; do for algo in zdrl vdn; do echo "$iterations $algo $seed"; done; done \
-    | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
   json="$OUT/scaling_$iterations.json"
-  done_runs=$(ls -d "$ROOT/it$iterations"/*_s*/DONE 2>/dev/null | wc -l)
-  if [ -f "$json" ] && [ "$(python -c "import json, sys; print(sum('_s' in k for k in json.load(open(sys.argv[1]))['policies']))" "$json")" -ge "$done_runs" ]; then
-    continue  # evaluated already, with every finished run
-  fi
-  python benchmarks/large_eval.py "$ROOT/it$iterations"/*_s*/ --episodes 8192 --threads "$JOBS" \
-      > "$ROOT/it$iterations/large_eval.log" 2>&1
-  tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json"
-  echo "$iterations iterations: $(grep ' x pursuit' "$ROOT/it$iterations/large_eval.log" | tr '\n' ';')"
+  for seed in $SEEDS; do  # each seed's pair, then its evaluation merged into the budget's JSON
+    for algo in zdrl vdn; do echo "$iterations $algo $seed"; done | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
+    runs=$(ls -d "$ROOT/it$iterations"/*_s*/DONE 2>/dev/null | xargs -r -n 1 dirname | sed 's|$|/|' || true)
+    [ -n "$runs" ] || continue
+    if [ -f "$json" ] && python -c "import json, sys; held = json.load(open(sys.argv[1]))['policies']; sys.exit(any(r not in held for r in sys.argv[2:]))" "$json" $runs; then
+      continue  # evaluated already, with every finished run
+    fi
+    merge=(); [ -f "$json" ] && merge=(--merge "$json")
+    python benchmarks/large_eval.py $runs --episodes 8192 --threads "$JOBS" "${merge[@]}" \
+        > "$ROOT/it$iterations/large_eval.log" 2>&1
+    tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
+    echo "$iterations iterations: $(grep ' x pursuit' "$ROOT/it$iterations/large_eval.log" | tr '\n' ';')"
+  done
 done
