@@ -15,13 +15,15 @@
 # The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N) and VDN; then, per seed,
 # ZD-RL with the midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
 # benchmarks/zdrl_long_run.py, which also writes the loss and the quantile atoms' range every 5,000
-# iterations to the run's long_run.csv.
+# iterations to the run's long_run.csv. A finished run's final policy is then evaluated on the budget
+# scaling study's 8,192 scenarios and merged into OUT/scaling_200064.json (benchmarks/large_eval.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=${REPRO_ROOT:-runs/paper_budget}
 JOBS=${REPRO_JOBS:-2}
 SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
 PARKED=${REPRO_PARKED:-checkpoints/paper_budget}
+OUT=${REPRO_OUT:-docs/figures/paper_budget}
 mkdir -p "$ROOT"
 if [ "${1:-}" = --park ]; then
   for dir in "$ROOT"/*/seed*/; do
@@ -45,7 +47,7 @@ queue() {  # the paper's pair for every seed first, then the midpoint-grid varia
 run_one() {
   name=$1 seed=$2; shift 2
   dir="$ROOT/$name/seed$seed"
-  if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; return 0; fi
+  if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; evaluate "$dir"; return 0; fi
   mkdir -p "$dir"
   parked="$PARKED/$name/seed$seed"
   if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
@@ -61,7 +63,18 @@ run_one() {
   fi
   "${cmd[@]}" >> "$ROOT/$name/seed$seed.log" 2>&1 \
     && touch "$dir/DONE" && echo "$name seed $seed: $(tail -n 1 "$ROOT/$name/seed$seed.log")"
+  evaluate "$dir"
 }
-export -f run_one
-export ROOT PARKED
+evaluate() {  # a finished run's final policy on the scaling study's 8,192 scenarios, merged into its JSON
+  json=$OUT/scaling_200064.json
+  [ -f "$1/DONE" ] || return 0
+  python -c "import json, sys; sys.exit('$1' not in json.load(open(sys.argv[1]))['policies'])" "$json" 2>/dev/null \
+    && return 0
+  (flock 9  # one writer at a time
+   python benchmarks/large_eval.py "$1" --episodes 8192 --threads 1 --selection-episodes 0 --merge "$json" \
+     > "$1/large_eval.log" 2>&1 && tail -n 1 "$1/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
+  ) 9> "$ROOT/.evaluate.lock"
+}
+export -f run_one evaluate
+export ROOT PARKED OUT
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _
