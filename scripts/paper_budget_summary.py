@@ -13,7 +13,7 @@ history of its ``checkpoint.pt``), keeps each one's evaluations as ``OUT/NAME_se
   iterations (``benchmarks/zdrl_long_run.py``), copied as it is;
 - ``fig12_learning_curves.csv`` / ``.png`` / ``.pdf``: Fig. 12 drawn from these runs by the figure
   command's own code (the quick figure's CSV schema; series ``zdrl`` is the paper's fraction grid,
-  ``zdrl_midpoint`` the midpoint one), every series cut to its shortest run;
+  ``zdrl_midpoint`` the midpoint one) from the finished runs, every series cut to its shortest run;
 - ``scaling.csv`` / ``scaling.png`` / ``.pdf``: from ``OUT/scaling_ITERATIONS.json``
   (``scripts/budget_scaling.sh``: every final policy on 8,192 scenarios) per budget and method the
   mean over seeds of the mean error, its median over slots and mean CRLB, the ratio to pursuit
@@ -163,6 +163,8 @@ def main() -> None:
                      "wall_time_s": state["wall_time_s"], "time_per_iteration_s": state["time_per_iteration_s"]})
         curves += [{"name": name, "seed": seed, "eval_index": k, **{f: e[f] for f in CURVE_FIELDS[3:]}}
                    for k, e in enumerate(state["history"])]
+        if state["status"] != "finished":  # Fig. 12 and its gains compare final policies only
+            continue
         figure_runs.append(Run(path, None, {"algo": name, "seed": seed, "history": state["history"],
                                             "reference": state["reference"],
                                             "experiment": {"preset": "paper", "ci_level": 0.95}}))
