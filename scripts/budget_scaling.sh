@@ -18,7 +18,8 @@ OUT=${REPRO_OUT:-docs/figures/paper_budget}
 JOBS=${REPRO_JOBS:-1}
 BUDGETS=${REPRO_BUDGETS:-320 3200 32000}
 SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
-mkdir -p "$ROOT" "$OUT"
+LOCK=${REPRO_LOCK:-runs/paper_budget/.evaluate.lock}  # reproduce_paper_budget.sh's
+mkdir -p "$ROOT" "$OUT" "$(dirname "$LOCK")"
 train_one() {
   iterations=$1 algo=$2 seed=$3
   dir="$ROOT/it$iterations/${algo}_s$seed"
@@ -40,9 +41,11 @@ for iterations in $BUDGETS; do
       continue  # evaluated already, with every finished run
     fi
     merge=(); [ -f "$json" ] && merge=(--merge "$json")
-    python benchmarks/large_eval.py $runs --episodes 8192 --threads "$JOBS" "${merge[@]}" \
-        > "$ROOT/it$iterations/large_eval.log" 2>&1
-    tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
+    (flock 9  # one writer at a time: scripts/reproduce_paper_budget.sh merges into scaling_32000.json too
+     python benchmarks/large_eval.py $runs --episodes 8192 --threads "$JOBS" "${merge[@]}" \
+         > "$ROOT/it$iterations/large_eval.log" 2>&1
+     tail -n 1 "$ROOT/it$iterations/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
+    ) 9> "$LOCK"
     echo "$iterations iterations: $(grep ' x pursuit' "$ROOT/it$iterations/large_eval.log" | tr '\n' ';')"
   done
 done

@@ -11,12 +11,23 @@
 #   bash scripts/reproduce_paper_budget.sh            # every run, in the queue's order
 #   REPRO_SEEDS="0 1" bash scripts/reproduce_paper_budget.sh
 #   bash scripts/reproduce_paper_budget.sh --park     # before the machine goes away
+#   bash scripts/reproduce_paper_budget.sh --others   # QMIX, IDQN, QTRAN, MAPPO at 32,000 iterations
 #
 # The queue: per seed, ZD-RL with the paper's fraction grid (tau_i = i/N) and VDN; then, per seed,
 # ZD-RL with the midpoint grid. Each run's log is runs/paper_budget/NAME/seedK.log; the ZD-RL runs go through
 # benchmarks/zdrl_long_run.py, which also writes the loss and the quantile atoms' range every 5,000
 # iterations to the run's long_run.csv. A finished run's final policy is then evaluated on the budget
 # scaling study's 8,192 scenarios and merged into OUT/scaling_200064.json (benchmarks/large_eval.py).
+#
+# `--others`: the other four methods of Fig. 12, five seeds each in one process (train.num_seeds=5,
+# seeds 0-4 into runs/paper_budget/NAME/seedK), at the budget scaling study's 32,000 iterations, so
+# that ZD-RL and VDN's scaling runs (scripts/budget_scaling.sh) are their comparison at an equal
+# budget: the off-policy ones under preset=paper with 32,496 frames (31 batches fill the buffer, then
+# 2,000 batches of 16 updates); MAPPO, on-policy, with the quick preset's batch shape (256 scenarios x
+# 10 slots, 4 epochs x 4 minibatches = 16 updates per batch) for 2,000 batches. All evaluate every
+# 8,000 iterations on 256 scenarios, as the scaling runs do. Resumable (auto_resume from the seeds'
+# checkpoints); each finished seed gets DONE and its final policy is evaluated on the 8,192 scenarios
+# into OUT/scaling_32000.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=${REPRO_ROOT:-runs/paper_budget}
@@ -66,7 +77,7 @@ run_one() {
   evaluate "$dir"
 }
 evaluate() {  # a finished run's final policy on the scaling study's 8,192 scenarios, merged into its JSON
-  json=$OUT/scaling_200064.json
+  json=${OUT_JSON:-$OUT/scaling_200064.json}
   [ -f "$1/DONE" ] || return 0
   python -c "import json, sys; sys.exit('$1' not in json.load(open(sys.argv[1]))['policies'])" "$json" 2>/dev/null \
     && return 0
@@ -75,6 +86,30 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
      > "$1/large_eval.log" 2>&1 && tail -n 1 "$1/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
   ) 9> "$ROOT/.evaluate.lock"
 }
+others() {
+  for name in qmix idqn qtran mappo; do
+    dir="$ROOT/$name"
+    [ -f "$dir/seed4/DONE" ] && { echo "$name: done already"; continue; }
+    for seed in 0 1 2 3 4; do  # a parked seed continues from its checkpoint
+      parked="$PARKED/$name/seed$seed"
+      if [ ! -f "$dir/seed$seed/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
+        mkdir -p "$dir/seed$seed" && gunzip -c "$parked/checkpoint.pt.gz" > "$dir/seed$seed/checkpoint.pt"
+      fi
+    done
+    if [ "$name" = mappo ]; then
+      shape=(preset=quick train.total_frames=5120000 train.eval_every_batches=500 train.eval_episodes=256)
+    else
+      shape=(preset=paper train.total_frames=32496)
+    fi
+    mkdir -p "$dir"
+    python train.py "algo=$name" env=s_curve recipe=paper "${shape[@]}" train.num_seeds=5 seed=0 train.threads=1 \
+        train.checkpoint_every_batches=125 train.progress=false hydra.run.dir="$dir" >> "$dir.log" 2>&1 \
+      && for seed in 0 1 2 3 4; do touch "$dir/seed$seed/DONE"; done \
+      && echo "$name: $(tail -n 1 "$dir.log")"
+    for seed in 0 1 2 3 4; do OUT_JSON=$OUT/scaling_32000.json evaluate "$dir/seed$seed"; done
+  done
+}
+if [ "${1:-}" = --others ]; then others; exit 0; fi
 export -f run_one evaluate
 export ROOT PARKED OUT
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _

@@ -750,13 +750,13 @@ def _steps_per_frame(pts: list[dict]) -> float:
     return last["iterations"] / last["frames"] if last["frames"] else 0.0
 
 
-def _draw_curve_axis(ax, mine: list[dict], seeds_lines: bool, bands: bool = True) -> dict[str, Any]:
+def _draw_curve_axis(ax, mine: list[dict], seeds_lines: bool, bands: bool = True, x: str = "frames") -> dict[str, Any]:
     handles: dict[str, Any] = {}
     for k, method in enumerate(_method_order(r["series"] for r in mine if r["kind"] == "method")):
         pts = sorted((r for r in mine if r["series"] == method and r["kind"] == "method"),
                      key=lambda r: r["eval_index"])
         label, colour, _ = METHOD_STYLE.get(method, (method, f"C{k}", "o"))
-        frames = [r["frames"] for r in pts]
+        frames = [r[x] for r in pts]
         (h,) = ax.plot(frames, [r["mean"] for r in pts], color=colour, lw=2.0)
         if bands:
             ax.fill_between(frames, [r["ci_low"] for r in pts], [r["ci_high"] for r in pts], color=colour, alpha=0.12,
@@ -799,11 +799,14 @@ def _frames_axes(ax, rows: list[dict], label_steps: bool = True) -> None:
     top.tick_params(labelsize=7)
 
 
-def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outage_max: float | None = None):
+def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outage_max: float | None = None,
+                x: str = "frames"):
     """Sum of rewards per evaluation episode against frames (the value methods' gradient steps on
-    the top axis): the mean over seeds with its t interval as a band; one small panel per method with
-    its seeds as thin lines. Panels identical at every point (Fig. 10's channels under the paper's
-    constants) are drawn once, saying so."""
+    the top axis), or with ``x="iterations"`` against each method's own gradient steps (runs whose
+    frames per step differ by orders of magnitude: the paper budget's off-policy runs and MAPPO): the
+    mean over seeds with its t interval as a band; one small panel per method with its seeds as thin
+    lines. Panels identical at every point (Fig. 10's channels under the paper's constants) are drawn
+    once, saying so."""
     plt = _plt()
     panels = list(dict.fromkeys(r["panel"] for r in rows))
     merged = _identical_panels(rows)
@@ -837,8 +840,12 @@ def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outa
     handles: dict[str, Any] = {}
     for ax, panel in zip(main_axes, panels):
         mine = [r for r in rows if r["panel"] == panel]
-        handles.update(_draw_curve_axis(ax, mine, seeds_lines=not small, bands=not small))
-        _frames_axes(ax, mine)
+        handles.update(_draw_curve_axis(ax, mine, seeds_lines=not small, bands=not small, x=x))
+        if x == "frames":
+            _frames_axes(ax, mine)
+        else:
+            ax.set_xlabel("gradient steps (iterations; MAPPO: PPO minibatch steps)")
+            ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1e3:g}k")
         ax.set_ylabel("sum of rewards per episode")
         where = "" if not panel else f" ({panel.replace('_', ' ')})"
         if merged:
@@ -853,7 +860,7 @@ def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outa
             pts = sorted((r for r in rows if r["series"] == method and r["kind"] == "method"),
                          key=lambda r: r["eval_index"])
             label, colour, _ = METHOD_STYLE.get(method, (method, f"C{k}", "o"))
-            frames = np.array([r["frames"] for r in pts])
+            frames = np.array([r[x] for r in pts])
             ax.fill_between(frames / 1e3, [r["ci_low"] for r in pts], [r["ci_high"] for r in pts], color=colour,
                             alpha=0.18, lw=0)
             ax.plot(frames / 1e3, np.array([r["values"] for r in pts]), color=colour, lw=0.7, alpha=0.8)
@@ -864,7 +871,7 @@ def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outa
                     ax.axhline(ref_rows[0]["mean"], color=rcolour, linestyle=style, lw=0.9)
             ax.set_ylim(low - 0.05 * (high - low), high + 0.05 * (high - low))
             ax.set_title(f"{SHORT_NAME.get(method, method)}: {pts[0]['n']} seeds", fontsize=8)
-            ax.set_xlabel("frames (1e3)", fontsize=7)
+            ax.set_xlabel(f"{x} (1e3)", fontsize=7)
             ax.tick_params(labelsize=6.5)
             ax.grid(alpha=0.3)
             if k:
@@ -878,8 +885,9 @@ def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outa
                fontsize=7.5, frameon=False)
     ns = sorted({r["n"] for r in rows if r["kind"] == "method"})
     where = "the small panels' band" if small else "band"
-    notes = [f"Mean over seeds; {where}: {interval_note(level, ns)}. Frames are common to every method; the "
-             "top axis counts gradient steps."] + notes
+    axes_note = ("Frames are common to every method; the top axis counts gradient steps." if x == "frames" else
+                 "Each method against its own gradient steps.")
+    notes = [f"Mean over seeds; {where}: {interval_note(level, ns)}. {axes_note}"] + notes
     notes.append("Reference policies (lines): deterministic on the fixed evaluation scenarios, one number each.")
     _caption(fig, notes, y=0.0)
     return fig
@@ -888,7 +896,7 @@ def draw_curves(rows: list[dict], title: str, level: float = DEFAULT_LEVEL, outa
 CURVE_SPECS = {"fig10_channel": "Fig. 10, S-curve, ZD-RL and VDN", "fig12_learning_curves": "Fig. 12, S-curve"}
 
 
-def _curve_output(name: str, raw: list[dict], settings: dict[str, Any], out: Path) -> list[Path]:
+def _curve_output(name: str, raw: list[dict], settings: dict[str, Any], out: Path, x: str = "frames") -> list[Path]:
     settings = _current(settings)
     level = _level(settings)
     rows = curve_rows(raw, level)
@@ -897,7 +905,7 @@ def _curve_output(name: str, raw: list[dict], settings: dict[str, Any], out: Pat
     if gains:
         paths.append(_write_csv(out / f"{name}_gains.csv", CURVE_GAIN_FIELDS, gains))
     outage_max = float(settings["outage_rate_max"]) if settings.get("outage_rate_max") not in (None, "") else None
-    return paths + _save(draw_curves(rows, CURVE_SPECS[name], level, outage_max), out, name)
+    return paths + _save(draw_curves(rows, CURVE_SPECS[name], level, outage_max, x=x), out, name)
 
 
 CHANNEL_ORDER = ["suburban", "urban", "dense_urban", "paper"]
@@ -915,9 +923,11 @@ def fig10_channel(runs: Sequence[Run], out: Path) -> list[Path]:
     return _curve_output("fig10_channel", raw, _run_settings(runs), out)
 
 
-def fig12_learning_curves(runs: Sequence[Run], out: Path) -> list[Path]:
-    """Fig. 12: sum of rewards vs iterations of every method on the S-curve."""
-    return _curve_output("fig12_learning_curves", raw_curve_rows(runs, lambda run: ""), _run_settings(runs), out)
+def fig12_learning_curves(runs: Sequence[Run], out: Path, panel_of: Callable[[Run], str] = lambda run: "",
+                          x: str = "frames") -> list[Path]:
+    """Fig. 12: sum of rewards vs iterations of every method on the S-curve (one panel per
+    ``panel_of`` value: the paper budget's full-length and equal-budget runs)."""
+    return _curve_output("fig12_learning_curves", raw_curve_rows(runs, panel_of), _run_settings(runs), out, x=x)
 
 
 # ------------------------------------------------------------------------------------- Table IV
