@@ -21,7 +21,7 @@ claims of Figs. 4 and 9.
 Run: ``python scripts/reproduction_table.py [docs/figures]`` prints the tables;
 ``python scripts/reproduction_table.py --write REPRODUCTION.md`` rewrites the blocks between
 ``<!-- generated: NAME -->`` and ``<!-- end generated -->`` in that file (``main``, ``standing``,
-``qualitative``).
+``qualitative``, and from ``docs/figures/paper_budget/`` ``paper_budget`` and ``scaling``).
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ import math
 import re
 import sys
 from pathlib import Path
+
+from uavtrack_rl.figures.stats import summarize
 
 LABEL = {"vdn": "VDN", "qtran": "QTRAN", "idqn": "IDQN", "mappo": "MAPPO", "qmix": "QMIX", "zdrl": "ZD-RL"}
 
@@ -206,7 +208,127 @@ def qualitative(folder: Path) -> list[str]:
     return out
 
 
-BLOCKS = {"main": table, "standing": standing, "qualitative": qualitative}
+#: The paper's Fig. 12 margins of ZD-RL in final sum of rewards (docs/experiments.md).
+FIG12_GAINS = (("vdn", 39.4), ("qtran", 54.6), ("idqn", 64.6), ("mappo", 72.9))
+PAPER_BUDGET = "200,064 iterations"  # the fig12 panel of the paper-budget runs, and the smaller one:
+EQUAL_BUDGET = "32,000 iterations"
+LABEL_ALL = {**LABEL, "zdrl_midpoint": "ZD-RL (midpoint grid)"}
+ORDER = ("zdrl", "vdn", "zdrl_midpoint", "qmix", "qtran", "idqn", "mappo")
+
+
+def _cell(row: dict[str, str], key: str, low: str, high: str, digits: int, unit: str = "") -> str:
+    """``mean [low, high]``, or ``mean (n = 1)`` where no interval exists."""
+    mean = f"{float(row[key]):.{digits}f}{unit}"
+    if row.get(low) in (None, "") or row.get(high) in (None, ""):
+        return f"{mean} (n = 1)"
+    lo, hi = float(row[low]), float(row[high])
+    return f"{mean} {interval(lo, hi, digits)}" if math.isfinite(lo) and math.isfinite(hi) else f"{mean} [unbounded]"
+
+
+def _gain_cell(row: dict[str, str] | None, seeds: str = "") -> tuple[str, tuple[float, float] | None]:
+    """A gain row as ``mean [interval] (n)`` and its interval (None where there is none)."""
+    if row is None:
+        return "-", None
+    mean = f"{float(row['gain_pct']):.1f} %"
+    if row["ci_low"] in ("", None):
+        return f"{mean} (no interval{seeds})", None
+    low, high = float(row["ci_low"]), float(row["ci_high"])
+    return f"{mean} {interval(low, high)}{seeds.replace(', n', ' (n', 1) + ')' if seeds else ''}", (low, high)
+
+
+def paper_budget(folder: Path) -> list[str]:
+    """The paper's Fig. 12 margins and Table IV's times with a column per budget: the quick runs
+    (``docs/figures/``), 32,000 and 200,064 iterations (``docs/figures/paper_budget/``:
+    ``fig12_learning_curves_gains.csv`` per budget panel, ``runs.csv``), the verdict by the report's
+    rule at the largest budget with an interval (at 200,064 iterations a miss is *not reproduced*)."""
+    pb = folder / "paper_budget"
+    gains, curves = rows_of(pb, "fig12_learning_curves_gains"), rows_of(pb, "fig12_learning_curves")
+    quick = rows_of(folder, "fig12_learning_curves_gains")
+    budgets = ((EQUAL_BUDGET, "32,000-iteration"), (PAPER_BUDGET, "paper"))
+    out = ["| paper item | paper | quick budget | 32,000 iterations | 200,064 iterations | verdict |",
+           "|---|---|---|---|---|---|"]
+    for over, paper in FIG12_GAINS:
+        cells, judged = [], None
+        for panel, budget in budgets:
+            finals = {r["series"]: r["n"] for r in curves if r["panel"] == panel and r["kind"] == "method"}
+            row = next((r for r in gains if r["panel"] == panel and r["over"] == over), None)
+            cell, ci = _gain_cell(row, f", n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}")
+            cells.append(cell)
+            if ci is not None:
+                judged = f"at {panel.split()[0]}: {verdict(paper, *ci, budget=budget)}"
+        quick_cell, _ = _gain_cell(find_gain(quick, over, metric="final sum of rewards"))
+        unjudged = "not run yet" if cells == ["-", "-"] else "not judged (one seed on a side)"
+        out.append(f"| Fig. 12: ZD-RL's sum-of-rewards gain over {LABEL[over]} | {paper:g} % | {quick_cell} | "
+                   f"{' | '.join(cells)} | {judged or unjudged} |")
+    t4 = {r["method"]: r for r in rows_of(folder, "table4_complexity")}
+    runs = [r for r in rows_of(pb, "runs") if r["status"] == "finished"]
+    times = {(int(r["budget"]), m): [float(x["time_per_iteration_s"]) for x in runs
+                                     if x["name"] == m and x["budget"] == r["budget"]] for r in runs for m in ORDER}
+
+    def time_cell(values: list[float], how: str) -> str:
+        if not values:
+            return "-"
+        t = summarize(values, 0.95, lower=0.0)
+        ci = f" {interval(1e3 * t['ci_low'], 1e3 * t['ci_high'], 2)}" if t["n"] > 1 else ""
+        return f"{1e3 * t['mean']:.2f} ms{ci} (n = {t['n']}, {how})"
+
+    for method in ORDER:
+        how = "single runs" if method in ("zdrl", "vdn", "zdrl_midpoint") else "seeds in one process"
+        has_paper = bool(t4.get(method, {}).get("paper_time_per_iteration_s"))
+        paper = f"{1e3 * float(t4[method]['paper_time_per_iteration_s']):.1f} ms" if has_paper else "-"
+        quick_cell = f"{1e3 * float(t4[method]['time_per_iteration_s']):.2f} ms" if method in t4 else "-"
+        cells = [time_cell(times.get((b, method), []), how) for b in (32000, 200064)]
+        if cells != ["-", "-"]:
+            out.append(f"| Table IV: {LABEL_ALL[method]} time per iteration | {paper} | {quick_cell} | "
+                       f"{' | '.join(cells)} | not comparable |")
+        if method in ("zdrl", "zdrl_midpoint") or not has_paper or "zdrl" not in t4:
+            continue
+        paper_ratio = float(t4[method]["paper_time_per_iteration_s"]) / float(t4["zdrl"]["paper_time_per_iteration_s"])
+        ratios = []
+        for b in (32000, 200064):
+            mine, zd = times.get((b, method), []), times.get((b, "zdrl"), [])
+            ratios.append(sum(mine) / len(mine) / (sum(zd) / len(zd)) if mine and zd else None)
+        if ratios == [None, None]:
+            continue
+        last = next(r for r in reversed(ratios) if r is not None)
+        side = "same side of 1" if (paper_ratio - 1) * (last - 1) > 0 else "other side of 1"
+        quick_ratio = float(t4[method]["time_per_iteration_s"]) / float(t4["zdrl"]["time_per_iteration_s"])
+        out.append(f"| Table IV: {LABEL_ALL[method]} / ZD-RL time per iteration | {paper_ratio:.2f} | {quick_ratio:.2f} | "
+                   + " | ".join("-" if r is None else f"{r:.2f} (ratio of the means)" for r in ratios) + f" | {side} |")
+    return out
+
+
+def scaling(folder: Path) -> list[str]:
+    """Every method's final policies on the 8,192 scenarios per budget (``scaling.csv``): mean error
+    over seeds, median, CRLB, ratio to pursuit, ZD-RL / the method paired by seed, and what that
+    ratio's interval says; then the references on the same scenarios."""
+    rows = rows_of(folder / "paper_budget", "scaling")
+    ratio = {(r["iterations"], r["series"].split("/")[1]): r for r in rows if r["kind"] == "ratio"}
+    out = ["| iterations | method | mean error (m) [95 %] | seeds | median, CRLB (m) | / pursuit [95 %] "
+           "| ZD-RL / method [95 %, paired] | ZD-RL against it |", "|---|---|---|---|---|---|---|---|"]
+    methods = sorted((r for r in rows if r["kind"] == "method"),
+                     key=lambda r: (int(r["iterations"]), ORDER.index(r["series"]) if r["series"] in ORDER else 99))
+    for r in methods:
+        z = ratio.get((r["iterations"], r["series"]))
+        if z is None:
+            versus, said = "-", "-"
+        else:
+            low, high = float(z["ci_low"]), float(z["ci_high"])
+            versus = f"{float(z['error_m']):.3f} {interval(low, high, 3)}"
+            said = "better" if high < 1 else "worse" if low > 1 else "inconclusive (holds 1)"
+        out.append(f"| {int(r['iterations']):,} | {LABEL_ALL.get(r['series'], r['series'])} | "
+                   f"{_cell(r, 'error_m', 'ci_low', 'ci_high', 2)} | {r['seeds'].replace(';', ', ')} | "
+                   f"{float(r['error_median_m']):.2f}, {float(r['crlb_m']):.2f} | "
+                   f"{_cell(r, 'over_pursuit', 'over_pursuit_ci_low', 'over_pursuit_ci_high', 3)} | {versus} | {said} |")
+    for r in (r for r in rows if r["kind"] == "reference"):
+        out.append(f"| (reference) | {r['series']} | {_cell(r, 'error_m', 'ci_low', 'ci_high', 2)} | - | "
+                   f"{float(r['error_median_m']):.2f}, {float(r['crlb_m']):.2f} | "
+                   f"{_cell(r, 'over_pursuit', 'over_pursuit_ci_low', 'over_pursuit_ci_high', 3)} | - | - |")
+    return out
+
+
+BLOCKS = {"main": table, "standing": standing, "qualitative": qualitative, "paper_budget": paper_budget,
+          "scaling": scaling}
 
 
 def write(report: Path, folder: Path) -> None:
