@@ -89,7 +89,11 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
 others() {
   for name in qmix idqn qtran mappo; do
     dir="$ROOT/$name"
-    [ -f "$dir/seed4/DONE" ] && { echo "$name: done already"; continue; }
+    if [ -f "$dir/seed4/DONE" ]; then  # evaluated, unless the machine went away before that
+      echo "$name: done already"
+      for seed in 0 1 2 3 4; do OUT_JSON=$OUT/scaling_32000.json evaluate "$dir/seed$seed"; done
+      continue
+    fi
     for seed in 0 1 2 3 4; do  # a parked seed continues from its checkpoint
       parked="$PARKED/$name/seed$seed"
       if [ ! -f "$dir/seed$seed/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
