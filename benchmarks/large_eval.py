@@ -18,7 +18,8 @@ training scenarios (``--selection-seed``, not the evaluation's) and judged on th
 
 ``--merge FILE`` continues an earlier result (its last line, the same scenarios): the runs it holds
 are kept as they are, only the others are evaluated, and the groups cover both (a study whose runs
-finish on different machines; the references are evaluated again, identically).
+finish on different machines; the references are evaluated again, identically, and a fixed-move
+reference this call does not select, ``--selection-episodes 0``, is kept from the file).
 
 ``--agreement`` adds each run's share of UAV decisions that equal the planner's in the states its
 own greedy policy visits (``algo.teacher=planner``'s imitation, or any run's). Run:
@@ -159,6 +160,12 @@ def main() -> None:
 
     for name, (per_scenario, extra) in errors.items():
         report(name, per_scenario, extra)
+    for name, kept in (earlier or {}).get("policies", {}).items():  # a reference not evaluated here (the fixed move)
+        if name not in result["policies"] and group_of(name) not in earlier.get("groups", {}):
+            result["policies"][name] = kept
+            show(name, kept, f" (kept from {args.merge})")
+    if earlier is not None and "fixed_move" in earlier:
+        result.setdefault("fixed_move", earlier["fixed_move"])
     groups: dict[str, list[float]] = defaultdict(list)
     for run, kept in (earlier or {}).get("policies", {}).items():
         if group_of(run) in earlier.get("groups", {}):  # a run's entry, not a reference's
