@@ -578,8 +578,9 @@ def test_reproduce_paper_notebook_executes(smoke_root, tmp_path):
 
 def test_reproduction_report_tables_are_the_csvs_numbers(tmp_path):
     """REPRODUCTION.md's generated tables equal what scripts/reproduction_table.py makes from the
-    committed figure CSVs (its numbers are the CSVs'), and at the quick budget no verdict says "not
-    reproduced": a miss reads "not reached at the quick budget"."""
+    committed figure CSVs (its numbers are the CSVs', the paper-budget section's tables included),
+    and at the quick budget (everything before that section) no verdict says "not reproduced": a
+    miss reads "not reached at the quick budget"."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("reproduction_table", ROOT / "scripts" / "reproduction_table.py")
@@ -592,5 +593,6 @@ def test_reproduction_report_tables_are_the_csvs_numbers(tmp_path):
     module.write(report, folder)
     text = (ROOT / "REPRODUCTION.md").read_text()
     assert report.read_text() == text
-    assert "not reproduced" not in text and "not reached at the quick budget" in text
+    quick = text.split("## At the paper's budget")[0]  # where a miss may read "not reproduced"
+    assert "not reproduced" not in quick and "not reached at the quick budget" in quick
     assert "bootstrap interval" not in text and "Student-t" in text and "Fieller" in text

@@ -93,16 +93,3 @@ def test_every_measured_number_is_in_a_csv():
 def test_the_reports_other_tables_have_their_csv(name):
     assert (FIGURES / f"{name}.csv").is_file()
 
-
-@pytest.mark.parametrize("name", ["paper_budget", "scaling"])
-def test_the_paper_budget_blocks_are_what_their_csvs_give(name):
-    """REPRODUCTION.md's paper-budget tables are the generator's output from the committed CSVs of
-    docs/figures/paper_budget/ (``python scripts/reproduction_table.py --write REPRODUCTION.md``)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("reproduction_table", ROOT / "scripts" / "reproduction_table.py")
-    table = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(table)
-    block = re.search(rf"<!-- generated: {name} -->\n(.*?)<!-- end generated -->", REPORT.read_text(), re.S)
-    assert block is not None, name
-    assert block.group(1).rstrip("\n").splitlines() == table.BLOCKS[name](FIGURES)
