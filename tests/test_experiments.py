@@ -19,7 +19,7 @@ import pytest
 from uavtrack_rl.algorithms import ALGORITHMS
 from uavtrack_rl.config import ConfigError, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import compose_config
-from uavtrack_rl.experiments import EXPERIMENTS, run_experiment, smoke_overrides, smoke_results
+from uavtrack_rl.experiments import EXPERIMENTS, run_experiment, smoke_results
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESETS = ("smoke", "quick", "paper")
