@@ -37,10 +37,11 @@ METHOD_STYLE = {
     "idqn": ("IDQN (independent)", "tab:green", "D"),
     "mappo": ("MAPPO", "tab:orange", "P"),
     "ippo": ("IPPO", "tab:olive", "X"),
+    "zdrl_midpoint": ("ZD-RL, midpoint grid", "tab:pink", "h"),  # the paper-budget runs' variant
 }
 #: Short names (axis tick labels).
 SHORT_NAME = {"zdrl": "ZD-RL", "vdn": "VDN", "qmix": "QMIX", "qtran": "QTRAN", "idqn": "IDQN", "mappo": "MAPPO",
-              "ippo": "IPPO"}
+              "ippo": "IPPO", "zdrl_midpoint": "ZD-RL (midpoint)"}
 #: Display name, colour and line style of each reference policy.
 REFERENCE_STYLE = {
     "random": ("random", "0.55", "--"),
