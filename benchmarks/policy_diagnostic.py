@@ -11,7 +11,7 @@ evaluation scenarios (``train.eval_episodes`` x V slots, ``train.eval_seed``) an
 - for the methods whose joint value is the UAVs' values summed (VDN; ZD-RL with the paper's sum
   mixer, the quantile means) or each UAV's own (IDQN: their mean), the joint value of the greedy
   actions against the discounted return the episode then realised (``algo.gamma``, scaled by
-  ``algo.reward_scale`` as the learner saw it; the episode's end cuts the sum, by a factor gamma^(V - t) at slot t),
+  ``algo.reward_scale`` as the learner saw it; the sum ends with the episode: its missing tail weighs gamma^(V - t) at slot t),
   at slots 0 and V/2: their means over scenarios and their correlation across scenarios.
 
 Run: ``python benchmarks/policy_diagnostic.py RUN_DIR``.
