@@ -160,18 +160,16 @@ def main() -> None:
 
     for name, (per_scenario, extra) in errors.items():
         report(name, per_scenario, extra)
-    for name, kept in (earlier or {}).get("policies", {}).items():  # a reference not evaluated here (the fixed move)
-        if name not in result["policies"] and group_of(name) not in earlier.get("groups", {}):
-            result["policies"][name] = kept
-            show(name, kept, f" (kept from {args.merge})")
     if earlier is not None and "fixed_move" in earlier:
         result.setdefault("fixed_move", earlier["fixed_move"])
     groups: dict[str, list[float]] = defaultdict(list)
-    for run, kept in (earlier or {}).get("policies", {}).items():
-        if group_of(run) in earlier.get("groups", {}):  # a run's entry, not a reference's
-            result["policies"][run] = kept
-            groups[group_of(run)].append(kept["error_m"])
-            show(run, kept, f" (kept from {args.merge})")
+    for name, kept in (earlier or {}).get("policies", {}).items():
+        is_run = group_of(name) in earlier.get("groups", {})
+        if is_run or name not in result["policies"]:  # a run, or a reference not evaluated here (the fixed move)
+            result["policies"][name] = kept
+            show(name, kept, f" (kept from {args.merge})")
+        if is_run:
+            groups[group_of(name)].append(kept["error_m"])
     envs = {repr(cfg.env.obs): env}  # the observation options change no draw: the same scenarios and noise
     for run in args.runs:
         if run in result["policies"]:

@@ -52,7 +52,7 @@ SCALING_FIELDS = ["iterations", "series", "kind", "n", "error_m", "ci_low", "ci_
 LEVEL = 0.95
 FULL, EQUAL = 200064, 32000  # the paper's budget; the budget at which all six methods are compared
 FULL_SERIES = ("zdrl", "vdn", "zdrl_midpoint")  # reproduce_paper_budget.sh's full-length runs
-SERIES = "|".join(("zdrl_midpoint", *METHOD_STYLE))  # longest first: zdrl_midpoint before zdrl
+SERIES = "|".join(sorted(METHOD_STYLE, key=len, reverse=True))  # longest first: zdrl_midpoint before zdrl
 
 
 def scaling(out: Path) -> list[dict]:

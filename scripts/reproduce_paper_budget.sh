@@ -55,16 +55,19 @@ queue() {  # the paper's pair for every seed first, then the midpoint-grid varia
   done
   for seed in $SEEDS; do echo "zdrl_midpoint $seed midpoint"; done
 }
+unpark() {  # NAME/seedK: a run without a checkpoint of its own starts from its parked one
+  dir="$ROOT/$1" parked="$PARKED/$1"
+  mkdir -p "$dir"
+  if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
+    gunzip -c "$parked/checkpoint.pt.gz" > "$dir/checkpoint.pt"
+    if [ -f "$parked/long_run.csv" ]; then cp "$parked/long_run.csv" "$dir/"; fi
+  fi
+}
 run_one() {
   name=$1 seed=$2; shift 2
   dir="$ROOT/$name/seed$seed"
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; evaluate "$dir"; return 0; fi
-  mkdir -p "$dir"
-  parked="$PARKED/$name/seed$seed"
-  if [ ! -f "$dir/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
-    gunzip -c "$parked/checkpoint.pt.gz" > "$dir/checkpoint.pt"
-    [ -f "$parked/long_run.csv" ] && cp "$parked/long_run.csv" "$dir/"
-  fi
+  unpark "$name/seed$seed"
   if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
     resume=""; [ -f "$dir/checkpoint.pt" ] && resume=--resume
     cmd=(python benchmarks/zdrl_long_run.py --grid "$1" --seed "$seed" --out "$dir" $resume)
@@ -88,32 +91,26 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
 }
 others() {
   for name in qmix idqn qtran mappo; do
-    dir="$ROOT/$name"
-    if [ -f "$dir/seed4/DONE" ]; then  # evaluated, unless the machine went away before that
+    job="$ROOT/$name"
+    if [ -f "$job/seed4/DONE" ]; then
       echo "$name: done already"
-      for seed in 0 1 2 3 4; do OUT_JSON=$OUT/scaling_32000.json evaluate "$dir/seed$seed"; done
-      continue
-    fi
-    for seed in 0 1 2 3 4; do  # a parked seed continues from its checkpoint
-      parked="$PARKED/$name/seed$seed"
-      if [ ! -f "$dir/seed$seed/checkpoint.pt" ] && [ -f "$parked/checkpoint.pt.gz" ]; then
-        mkdir -p "$dir/seed$seed" && gunzip -c "$parked/checkpoint.pt.gz" > "$dir/seed$seed/checkpoint.pt"
-      fi
-    done
-    if [ "$name" = mappo ]; then
-      shape=(preset=quick train.total_frames=5120000 train.eval_every_batches=500 train.eval_episodes=256)
     else
-      shape=(preset=paper train.total_frames=32496)
+      for seed in 0 1 2 3 4; do unpark "$name/seed$seed"; done
+      if [ "$name" = mappo ]; then
+        shape=(preset=quick train.total_frames=5120000 train.eval_every_batches=500 train.eval_episodes=256)
+      else
+        shape=(preset=paper train.total_frames=32496)
+      fi
+      python train.py "algo=$name" env=s_curve recipe=paper "${shape[@]}" train.num_seeds=5 seed=0 train.threads=1 \
+          train.checkpoint_every_batches=125 train.progress=false hydra.run.dir="$job" >> "$job.log" 2>&1 \
+        && for seed in 0 1 2 3 4; do touch "$job/seed$seed/DONE"; done \
+        && echo "$name: $(tail -n 1 "$job.log")"
     fi
-    mkdir -p "$dir"
-    python train.py "algo=$name" env=s_curve recipe=paper "${shape[@]}" train.num_seeds=5 seed=0 train.threads=1 \
-        train.checkpoint_every_batches=125 train.progress=false hydra.run.dir="$dir" >> "$dir.log" 2>&1 \
-      && for seed in 0 1 2 3 4; do touch "$dir/seed$seed/DONE"; done \
-      && echo "$name: $(tail -n 1 "$dir.log")"
-    for seed in 0 1 2 3 4; do OUT_JSON=$OUT/scaling_32000.json evaluate "$dir/seed$seed"; done
+    # evaluated once finished, also on a later start if the machine went away before that
+    for seed in 0 1 2 3 4; do OUT_JSON=$OUT/scaling_32000.json evaluate "$job/seed$seed"; done
   done
 }
 if [ "${1:-}" = --others ]; then others; exit 0; fi
-export -f run_one evaluate
+export -f unpark run_one evaluate
 export ROOT PARKED OUT
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _

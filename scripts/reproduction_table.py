@@ -30,6 +30,7 @@ import csv
 import math
 import re
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 from uavtrack_rl.figures.stats import summarize
@@ -221,19 +222,18 @@ def _cell(row: dict[str, str], key: str, low: str, high: str, digits: int, unit:
     mean = f"{float(row[key]):.{digits}f}{unit}"
     if row.get(low) in (None, "") or row.get(high) in (None, ""):
         return f"{mean} (n = 1)"
-    lo, hi = float(row[low]), float(row[high])
-    return f"{mean} {interval(lo, hi, digits)}" if math.isfinite(lo) and math.isfinite(hi) else f"{mean} [unbounded]"
+    return f"{mean} {interval(float(row[low]), float(row[high]), digits)}"
 
 
 def _gain_cell(row: dict[str, str] | None, seeds: str = "") -> tuple[str, tuple[float, float] | None]:
-    """A gain row as ``mean [interval] (n)`` and its interval (None where there is none)."""
+    """A gain row as ``mean [interval] (seeds)`` and its interval (None where there is none)."""
     if row is None:
         return "-", None
     mean = f"{float(row['gain_pct']):.1f} %"
     if row["ci_low"] in ("", None):
-        return f"{mean} (no interval{seeds})", None
+        return f"{mean} (no interval{', ' + seeds if seeds else ''})", None
     low, high = float(row["ci_low"]), float(row["ci_high"])
-    return f"{mean} {interval(low, high)}{seeds.replace(', n', ' (n', 1) + ')' if seeds else ''}", (low, high)
+    return f"{mean} {interval(low, high)}{f' ({seeds})' if seeds else ''}", (low, high)
 
 
 def paper_budget(folder: Path) -> list[str]:
@@ -252,7 +252,7 @@ def paper_budget(folder: Path) -> list[str]:
         for panel, budget in budgets:
             finals = {r["series"]: r["n"] for r in curves if r["panel"] == panel and r["kind"] == "method"}
             row = next((r for r in gains if r["panel"] == panel and r["over"] == over), None)
-            cell, ci = _gain_cell(row, f", n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}")
+            cell, ci = _gain_cell(row, f"n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}")
             cells.append(cell)
             if ci is not None:
                 judged = f"at {panel.split()[0]}: {verdict(paper, *ci, budget=budget)}"
@@ -261,9 +261,10 @@ def paper_budget(folder: Path) -> list[str]:
         out.append(f"| Fig. 12: ZD-RL's sum-of-rewards gain over {LABEL[over]} | {paper:g} % | {quick_cell} | "
                    f"{' | '.join(cells)} | {judged or unjudged} |")
     t4 = {r["method"]: r for r in rows_of(folder, "table4_complexity")}
-    runs = [r for r in rows_of(pb, "runs") if r["status"] == "finished"]
-    times = {(int(r["budget"]), m): [float(x["time_per_iteration_s"]) for x in runs
-                                     if x["name"] == m and x["budget"] == r["budget"]] for r in runs for m in ORDER}
+    times: dict[tuple[int, str], list[float]] = defaultdict(list)  # (budget, method): per finished seed
+    for r in rows_of(pb, "runs"):
+        if r["status"] == "finished":
+            times[int(r["budget"]), r["name"]].append(float(r["time_per_iteration_s"]))
 
     def time_cell(values: list[float], how: str) -> str:
         if not values:

@@ -92,4 +92,3 @@ def test_every_measured_number_is_in_a_csv():
 @pytest.mark.parametrize("name", ["wall_times", "localization", "table4_ratios"])
 def test_the_reports_other_tables_have_their_csv(name):
     assert (FIGURES / f"{name}.csv").is_file()
-
