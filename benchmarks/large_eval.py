@@ -1,8 +1,9 @@
 """Trained runs and the references on a large fresh evaluation set, with paired intervals (docs/results.md).
 
-A run's own evaluation (128 scenarios in the quick preset) cannot rank policies whose mean errors
-differ by a few metres: the mean is a heavy tail, and over 12 disjoint sets of 128 scenarios
-pursuit's mean error ranges 21-48 m and the planner / pursuit ratio 0.55-1.23 (``--spread``). This
+A small evaluation set cannot rank policies whose mean errors differ by a few metres: the mean is a
+heavy tail, and over 12 disjoint sets of 128 scenarios pursuit's mean error ranges 21-48 m and the
+planner / pursuit ratio 0.55-1.23 (``--spread``); a run's own set is 2,048 scenarios in the quick
+preset and 256 in the paper preset. This
 command evaluates every run's greedy policy, random, pursuit and the planner on ``--episodes`` fresh
 scenarios (``--seed``; the same starts and noise for every policy, as the trainer's evaluation), and
 gives each policy's mean error with a 95 % bootstrap interval over scenarios and its ratio to
@@ -50,14 +51,16 @@ from uavtrack_rl.training.sweep import REFERENCE_NAMES
 def scenario_errors(policy, env, seed: int, agreement: bool = False):
     """``(E,)`` each scenario's mean error over its slots (greedy, the env re-seeded with ``seed``;
     torch's global generator too, for the random policy, as the trainer runs its references), and
-    a dict of the median error over all slots and the mean CRLB; ``agreement`` adds to it
+    a dict of the median error over all slots, the mean CRLB and the mean sum of rewards per
+    episode (Fig. 12's measure); ``agreement`` adds to it
     ``planner_agreement`` ``(A,)``, the share of each UAV's decisions that equal the planner's in
     the same state (the planner asked on every state the policy visited)."""
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         metrics, rollout = evaluate(policy, env, seed)
     errors = rollout.get(("next", "error_m")).squeeze(-1).double().mean(-1)
-    extra = {"error_median_m": metrics["error_median_m"], "crlb_m": metrics["crlb_m"]}
+    extra = {"error_median_m": metrics["error_median_m"], "crlb_m": metrics["crlb_m"],
+             "reward_sum": metrics["reward_sum"]}
     if agreement:
         planner, action = reference("planner", env), ("agents", "action")
         same = [(planner(rollout[:, t].clone(False)).get(action) == rollout[:, t].get(action)).double().mean(0)

@@ -23,7 +23,9 @@ runs that the machine no longer holds from those files, and writes into ``OUT``:
   (``scripts/budget_scaling.sh``: every final policy on 8,192 scenarios) per budget and method the
   mean over seeds of the mean error, its median over slots and mean CRLB, the ratio to pursuit
   (Student-t intervals over seeds) and ZD-RL / every other method paired by seed (Fieller), with
-  random, pursuit, the planner and the best fixed move on the same scenarios.
+  random, pursuit, the planner and the best fixed move on the same scenarios; where the JSON holds
+  the policies' sums of rewards, also ZD-RL's percent gain in it over every other method (Fig. 12's
+  measure on the 8,192 scenarios, kind ``reward_gain`` in the ``error_m`` column, Fieller paired).
 
     python scripts/paper_budget_summary.py [--root runs/paper_budget] [--scaling runs/scaling]
                                            [--out docs/figures/paper_budget]
@@ -42,7 +44,7 @@ import torch
 
 from uavtrack_rl.figures.paper import METHOD_STYLE, REFERENCE_STYLE, _plt, _save, _write_csv, fig12_learning_curves
 from uavtrack_rl.figures.runs import Run
-from uavtrack_rl.figures.stats import INTERVAL_METHOD, ratio_interval, summarize
+from uavtrack_rl.figures.stats import INTERVAL_METHOD, ratio_interval, seed_gain, summarize
 
 RUN_FIELDS = ["name", "budget", "seed", "status", "iterations", "frames", "error_m", "error_median_m", "crlb_m", "reward_sum",
               "random_error_m", "pursuit_error_m", "planner_error_m", "wall_time_s", "time_per_iteration_s"]
@@ -87,6 +89,12 @@ def scaling(out: Path) -> list[dict]:
             rows.append({"iterations": iterations, "series": f"zdrl/{other}", "kind": "ratio", "n": len(common),
                          "error_m": sum(zd) / sum(them), "ci_low": low, "ci_high": high,
                          "seeds": ";".join(map(str, common))})
+            if all("reward_sum" in seeds[m][k] for m in ("zdrl", other) for k in common):  # Fig. 12's measure
+                gain = seed_gain(*({k: seeds[m][k]["reward_sum"] for k in common} for m in ("zdrl", other)),
+                                 lower_is_better=False, level=LEVEL)
+                rows.append({"iterations": iterations, "series": f"zdrl/{other}", "kind": "reward_gain",
+                             "n": len(common), "error_m": gain["gain_pct"], "ci_low": gain["ci_low"],
+                             "ci_high": gain["ci_high"], "seeds": ";".join(map(str, common))})
     rows += [{"iterations": "", "series": name, "kind": "reference", "n": 1, "error_m": v["error_m"],
               "ci_low": v["ci"][0], "ci_high": v["ci"][1], "error_median_m": v.get("error_median_m"),
               "crlb_m": v.get("crlb_m"), "over_pursuit": v["over_pursuit"],

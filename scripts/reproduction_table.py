@@ -247,12 +247,20 @@ def paper_budget(folder: Path) -> list[str]:
     budgets = ((EQUAL_BUDGET, "32,000-iteration"), (PAPER_BUDGET, "paper"))
     out = ["| paper item | paper | quick budget | 32,000 iterations | 200,064 iterations | verdict |",
            "|---|---|---|---|---|---|"]
+    # the gain on the 8,192 scenarios where every seed's final policy was evaluated there for its rewards
+    large = {(int(r["iterations"]), r["series"].split("/")[1]): r for r in rows_of(pb, "scaling")
+             if r["kind"] == "reward_gain"}
     for over, paper in FIG12_GAINS:
         cells, judged = [], None
         for panel, budget in budgets:
             finals = {r["series"]: r["n"] for r in curves if r["panel"] == panel and r["kind"] == "method"}
-            row = next((r for r in gains if r["panel"] == panel and r["over"] == over), None)
-            cell, ci = _gain_cell(row, f"n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}")
+            big = large.get((int(panel.split()[0].replace(",", "")), over))
+            if big is not None:
+                cell, ci = _gain_cell({"gain_pct": big["error_m"], "ci_low": big["ci_low"], "ci_high": big["ci_high"]},
+                                      f"n = {big['n']} pairs, 8,192 scenarios")
+            else:
+                row = next((r for r in gains if r["panel"] == panel and r["over"] == over), None)
+                cell, ci = _gain_cell(row, f"n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}, 256 scenarios")
             cells.append(cell)
             if ci is not None:
                 judged = f"at {panel.split()[0]}: {verdict(paper, *ci, budget=budget)}"

@@ -596,3 +596,36 @@ def test_reproduction_report_tables_are_the_csvs_numbers(tmp_path):
     quick = text.split("## At the paper's budget")[0]  # where a miss may read "not reproduced"
     assert "not reproduced" not in quick and "not reached at the quick budget" in quick
     assert "bootstrap interval" not in text and "Student-t" in text and "Fieller" in text
+
+
+def _script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_paper_budget_reward_gain_is_judged_on_the_large_set(tmp_path):
+    """Where every seed's final policy has its sum of rewards on the 8,192 scenarios, the paper-budget
+    table's Fig. 12 gain is that one (Fieller, paired), not the runs' own 256-scenario one: ZD-RL's
+    rewards -1000, -1100, -1200 against VDN's -1500, -1400, -1300 are a gain of
+    100 (1400 - 1100) / 1400 = 21.43 %."""
+    summary, table = _script("paper_budget_summary"), _script("reproduction_table")
+    pb = tmp_path / "paper_budget"
+    pb.mkdir()
+    entry = {"error_m": 40.0, "ci": [39.0, 41.0], "over_pursuit": 1.1, "over_pursuit_ci": [1.0, 1.2],
+             "error_median_m": 12.0, "crlb_m": 20.0}
+    policies = {"pursuit": dict(entry, error_m=34.0)}
+    for k, (zd, vdn) in enumerate(((-1000, -1500), (-1100, -1400), (-1200, -1300))):
+        policies[f"runs/scaling/it32000/zdrl_s{k}"] = dict(entry, error_m=40.0 + k, reward_sum=zd)
+        policies[f"runs/scaling/it32000/vdn_s{k}"] = dict(entry, error_m=42.0 - k, reward_sum=vdn)
+    (pb / "scaling_32000.json").write_text(json.dumps({"episodes": 8192, "seed": 777, "policies": policies}))
+    rows = summary.scaling(pb)
+    (gain,) = [r for r in rows if r["kind"] == "reward_gain"]
+    assert gain["series"] == "zdrl/vdn" and gain["n"] == 3
+    assert gain["error_m"] == pytest.approx(100 * 300 / 1400)
+    assert gain["ci_low"] < gain["error_m"] < gain["ci_high"]
+    (vdn_row,) = [line for line in table.paper_budget(tmp_path) if "gain over VDN" in line]
+    assert "21.4 %" in vdn_row and "n = 3 pairs, 8,192 scenarios" in vdn_row
