@@ -237,6 +237,22 @@ def test_fig05_evaluate_trains_once_per_method_and_seed_and_matches_retrain(smok
     assert [r["mean"] for r in ref["evaluate"]] == [r["mean"] for r in ref["retrain"]]
 
 
+@pytest.mark.experiments
+def test_a_multirun_evaluates_each_reference_once_per_scenario(smoke_root):
+    """fig05 under sweep_mode=evaluate: 4 runs x 2 speeds x 3 references, stored once per speed and
+    reference in the sweep's .references/ (the trainer's own nominal-point references share the
+    sweep's key), and every run's references are the stored ones. That a stored reference equals a
+    fresh evaluation is the evaluation command's test below (it stores nothing)."""
+    from uavtrack_rl.training.references import REFERENCE_NAMES
+
+    stored = [json.loads(p.read_text()) for p in sorted((smoke_root / "fig05_speed" / ".references").glob("*.json"))]
+    assert len(stored) == len(FIG05_VALUES) * len(REFERENCE_NAMES)
+    for r in _results(smoke_root / "fig05_speed"):
+        for point in r["scenarios"]:
+            assert all(point["reference"][name] in stored for name in REFERENCE_NAMES)
+        assert all(r["reference"][name] in stored for name in REFERENCE_NAMES)
+
+
 # ---------------------------------------------------------------------- the evaluation command
 def _job(smoke_root: Path, algo: str = "zdrl", seed: int = 0) -> tuple[Path, dict]:
     for path in sorted((smoke_root / "fig05_speed").glob("*/results.json")):

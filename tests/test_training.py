@@ -225,3 +225,27 @@ def test_rows_with_nan_never_enter_the_buffer():
     td["next", "reward"][1] = float("nan")
     td["agents", "observation"][2, 3, 0] = float("inf")
     assert _finite(td).tolist() == [True, False, False, True]
+
+
+def test_a_stored_reference_is_returned_for_its_own_key_only(tmp_path):
+    """shared_reference evaluates once per key in a multirun's store: a second call with the same
+    scenario config returns the stored metrics (to the last digit: floats round-trip through JSON),
+    another evaluation seed is another key, and outside a multirun (no store) it always evaluates."""
+    from uavtrack_rl.config import to_structured
+    from uavtrack_rl.training.references import shared_reference
+
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"error_m": 1 / 3, "reward_sum": -1234.5678901234567}
+
+    cfg = to_structured(compose_config(["env=s_curve", "preset=smoke"]))
+    first = shared_reference(cfg, "planner", compute, directory=tmp_path)
+    assert shared_reference(cfg, "planner", compute, directory=tmp_path) == first and len(calls) == 1
+    assert shared_reference(cfg, "pursuit", compute, directory=tmp_path) == first and len(calls) == 2
+    other = to_structured(compose_config(["env=s_curve", "preset=smoke", "train.eval_seed=7"]))
+    shared_reference(other, "planner", compute, directory=tmp_path)
+    assert len(calls) == 3 and len(list(tmp_path.glob("*.json"))) == 3
+    shared_reference(cfg, "planner", compute)  # not inside a Hydra multirun: nothing stored
+    assert len(calls) == 4

@@ -45,9 +45,8 @@ from uavtrack_rl.config import (
 )
 from uavtrack_rl.envs import UAVTrackingEnv, make_env
 from uavtrack_rl.training.evaluation import evaluate
+from uavtrack_rl.training.references import REFERENCE_NAMES, shared_reference
 
-#: Reference policies evaluated beside every learned one, in this order (docs/methods.md §5).
-REFERENCE_NAMES = ("random", "pursuit", "planner")
 #: Config groups an override may switch, and the node their YAML is merged onto (the run's own).
 SCENARIO_GROUPS = {"env": "env", "channel": "channel", "localization": "env.localization"}
 #: Non-scenario keys an override may set: they describe the evaluation, not the policy.
@@ -157,10 +156,12 @@ def evaluate_scenario(policy_for: Callable[[UAVTrackingEnv], Policy], cfg: RootC
     metrics, rollout = evaluate(policy_for(env), env, t.eval_seed)
     record: dict[str, Any] = {"eval": metrics, "reference": {}}
     for name in REFERENCE_NAMES if references is None else references:
-        policy = build_algorithm(env, method_config(name), t.total_frames).policy
-        with torch.random.fork_rng():  # the same random actions as the trainer's reference runs
-            torch.manual_seed(t.eval_seed)
-            record["reference"][name] = evaluate(policy, env, t.eval_seed)[0]
+        def run(name: str = name) -> dict[str, float]:
+            policy = build_algorithm(env, method_config(name), t.total_frames).policy
+            with torch.random.fork_rng():  # the same random actions as the trainer's reference runs
+                torch.manual_seed(t.eval_seed)
+                return evaluate(policy, env, t.eval_seed)[0]
+        record["reference"][name] = shared_reference(cfg, name, run)  # once per multirun
     if episode_index is not None:
         record["episode"] = episode_record(rollout, cfg.env.obs.position_scale, episode_index)
     return record

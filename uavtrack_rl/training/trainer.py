@@ -25,6 +25,7 @@ from uavtrack_rl.algorithms.scripted import PursuitPolicy, RandomPolicy, estimat
 from uavtrack_rl.config import RootConfig, to_structured, validate_env_config, validate_train_config
 from uavtrack_rl.envs import make_env
 from uavtrack_rl.training.evaluation import evaluate, trajectory_figure
+from uavtrack_rl.training.references import shared_reference
 from uavtrack_rl.training.loops import BUFFER_KEYS, OffPolicyLoop, OnPolicyLoop  # noqa: F401 (BUFFER_KEYS: public)
 
 CHECKPOINT = "checkpoint.pt"
@@ -156,11 +157,13 @@ class Trainer:
     def reference_policies(self) -> None:
         """Random, pursuit and planner (docs/methods.md §5) on the evaluation scenarios (once per run); the
         planner is the evaluation env's own suggestion where it carries the same one."""
-        for name, policy in (("random", RandomPolicy(self.eval_env)), ("pursuit", PursuitPolicy(self.eval_env)),
-                             ("planner", estimate_planner(self.eval_env))):
-            with torch.random.fork_rng():  # the same random actions in every run, whatever the method
-                torch.manual_seed(self.cfg.train.eval_seed)
-                self.reference[name] = self.evaluate(policy, tag=f"reference/{name}", figure=False)
+        for name, make in (("random", RandomPolicy), ("pursuit", PursuitPolicy), ("planner", estimate_planner)):
+            def run(make=make) -> dict[str, float]:
+                with torch.random.fork_rng():  # the same random actions in every run, whatever the method
+                    torch.manual_seed(self.cfg.train.eval_seed)
+                    return self.evaluate(make(self.eval_env), tag=None, figure=False)
+            self.reference[name] = shared_reference(self.cfg, name, run)  # once per multirun
+            self._log(f"reference/{name}", self.reference[name])
 
     # ------------------------------------------------------------- training
     def begin(self, first_evaluation: bool = True) -> float | None:
