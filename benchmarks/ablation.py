@@ -118,7 +118,7 @@ def main() -> None:
     for name in ("random", "pursuit", "planner"):
         if name in refs:
             print(f"| reference | {name} | " + " | ".join(f"{refs[name][k]:.1f}" for k, _ in METRICS) + " |")
-    print(f"({len(args.seeds)} seeds: mean (min-max); preset quick, s_curve, 128 fixed evaluation scenarios)")
+    print(f"({len(args.seeds)} seeds: mean (min-max); preset quick, s_curve, the preset's fixed evaluation scenarios)")
     if args.large_eval:
         import subprocess
         import sys

@@ -1,6 +1,6 @@
 """Reference policies (docs/methods.md §5): what they reach and what one slot of each costs.
 
-Run: ``python benchmarks/reference_policies.py [--threads 1] [--episodes 128 256] [--cost-envs 256]``.
+Run: ``python benchmarks/reference_policies.py [--threads 1] [--episodes 2048 128 256] [--cost-envs 256]``.
 
 Prints two tables, then (last line) one JSON object with the figures:
 
@@ -80,7 +80,7 @@ def cost(overrides: list[str], num_envs: int, repeats: int) -> dict[str, dict[st
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared 2-core VM)")
-    parser.add_argument("--episodes", type=int, nargs="+", default=[128, 256], help="evaluation scenario counts")
+    parser.add_argument("--episodes", type=int, nargs="+", default=[2048, 128, 256], help="evaluation scenario counts")
     parser.add_argument("--eval-seed", type=int, default=12345, help="the presets' train.eval_seed")
     parser.add_argument("--cost-envs", type=int, default=256, help="E of the per-slot cost")
     parser.add_argument("--repeats", type=int, default=2, help="timed episodes per policy")

@@ -1,8 +1,8 @@
 """REPRODUCTION.md's estimator section: the BS's estimator against the per-slot CRLB.
 
 Evaluates Fig. 12's ZD-RL policies (one per seed, trained under the paper's TSWLS) and the reference
-policies (random, pursuit, planner) on the nominal scenario (s_curve, 128 evaluation scenarios x 30
-slots) with ``localization=tswls | ml | tracking`` through the evaluation command's code
+policies (random, pursuit, planner) on the nominal scenario (s_curve, the runs' own evaluation
+scenarios x 30 slots) with ``localization=tswls | ml | tracking`` through the evaluation command's code
 (:func:`uavtrack_rl.evaluate.evaluate_run`), and writes ``localization.csv`` (per estimator and
 policy: mean over seeds of the mean error, the median error and the mean per-slot CRLB, their
 ratio, and for ZD-RL the per-seed values).

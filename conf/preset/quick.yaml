@@ -9,7 +9,7 @@ train:
   batch_size: 512
   buffer_size: 20000
   eval_every_batches: 5
-  eval_episodes: 128
+  eval_episodes: 2048  # [D] the report's verdicts: fixed-policy ratios swing 0.8-1.2 between 128-scenario sets
   checkpoint_every_batches: 5
   threads: 2
 sweep_mode: evaluate  # [D] experiments whose swept key allows it train once and evaluate at every value
