@@ -89,12 +89,14 @@ def scaling(out: Path) -> list[dict]:
             rows.append({"iterations": iterations, "series": f"zdrl/{other}", "kind": "ratio", "n": len(common),
                          "error_m": sum(zd) / sum(them), "ci_low": low, "ci_high": high,
                          "seeds": ";".join(map(str, common))})
-            if all("reward_sum" in seeds[m][k] for m in ("zdrl", other) for k in common):  # Fig. 12's measure
-                gain = seed_gain(*({k: seeds[m][k]["reward_sum"] for k in common} for m in ("zdrl", other)),
+            # Fig. 12's measure, over the seeds whose final policies both have their rewards here
+            rewarded = [k for k in common if all("reward_sum" in seeds[m][k] for m in ("zdrl", other))]
+            if len(rewarded) >= 2:
+                gain = seed_gain(*({k: seeds[m][k]["reward_sum"] for k in rewarded} for m in ("zdrl", other)),
                                  lower_is_better=False, level=LEVEL)
                 rows.append({"iterations": iterations, "series": f"zdrl/{other}", "kind": "reward_gain",
-                             "n": len(common), "error_m": gain["gain_pct"], "ci_low": gain["ci_low"],
-                             "ci_high": gain["ci_high"], "seeds": ";".join(map(str, common))})
+                             "n": len(rewarded), "error_m": gain["gain_pct"], "ci_low": gain["ci_low"],
+                             "ci_high": gain["ci_high"], "seeds": ";".join(map(str, rewarded))})
     rows += [{"iterations": "", "series": name, "kind": "reference", "n": 1, "error_m": v["error_m"],
               "ci_low": v["ci"][0], "ci_high": v["ci"][1], "error_median_m": v.get("error_median_m"),
               "crlb_m": v.get("crlb_m"), "over_pursuit": v["over_pursuit"],

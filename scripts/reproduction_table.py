@@ -247,7 +247,7 @@ def paper_budget(folder: Path) -> list[str]:
     budgets = ((EQUAL_BUDGET, "32,000-iteration"), (PAPER_BUDGET, "paper"))
     out = ["| paper item | paper | quick budget | 32,000 iterations | 200,064 iterations | verdict |",
            "|---|---|---|---|---|---|"]
-    # the gain on the 8,192 scenarios where every seed's final policy was evaluated there for its rewards
+    # the gain on the 8,192 scenarios, over the seeds whose final policies were evaluated there for their rewards
     large = {(int(r["iterations"]), r["series"].split("/")[1]): r for r in rows_of(pb, "scaling")
              if r["kind"] == "reward_gain"}
     for over, paper in FIG12_GAINS:
@@ -257,7 +257,7 @@ def paper_budget(folder: Path) -> list[str]:
             big = large.get((int(panel.split()[0].replace(",", "")), over))
             if big is not None:
                 cell, ci = _gain_cell({"gain_pct": big["error_m"], "ci_low": big["ci_low"], "ci_high": big["ci_high"]},
-                                      f"n = {big['n']} pairs, 8,192 scenarios")
+                                      f"n = {big['n']} pairs (seeds {big['seeds'].replace(';', ', ')}), 8,192 scenarios")
             else:
                 row = next((r for r in gains if r["panel"] == panel and r["over"] == over), None)
                 cell, ci = _gain_cell(row, f"n = {finals.get('zdrl', '?')} / {finals.get(over, '?')}, 256 scenarios")

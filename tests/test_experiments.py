@@ -627,7 +627,8 @@ def test_paper_budget_reward_gain_is_judged_on_the_large_set(tmp_path):
     """Where every seed's final policy has its sum of rewards on the 8,192 scenarios, the paper-budget
     table's Fig. 12 gain is that one (Fieller, paired), not the runs' own 256-scenario one: ZD-RL's
     rewards -1000, -1100, -1200 against VDN's -1500, -1400, -1300 are a gain of
-    100 (1400 - 1100) / 1400 = 21.43 %."""
+    100 (1400 - 1100) / 1400 = 21.43 %. A seed evaluated there for its error only (seed 3) stays out
+    of the gain and in the error ratio."""
     summary, table = _script("paper_budget_summary"), _script("reproduction_table")
     pb = tmp_path / "paper_budget"
     pb.mkdir()
@@ -637,11 +638,14 @@ def test_paper_budget_reward_gain_is_judged_on_the_large_set(tmp_path):
     for k, (zd, vdn) in enumerate(((-1000, -1500), (-1100, -1400), (-1200, -1300))):
         policies[f"runs/scaling/it32000/zdrl_s{k}"] = dict(entry, error_m=40.0 + k, reward_sum=zd)
         policies[f"runs/scaling/it32000/vdn_s{k}"] = dict(entry, error_m=42.0 - k, reward_sum=vdn)
+    policies["runs/scaling/it32000/zdrl_s3"] = policies["runs/scaling/it32000/vdn_s3"] = dict(entry)
     (pb / "scaling_32000.json").write_text(json.dumps({"episodes": 8192, "seed": 777, "policies": policies}))
     rows = summary.scaling(pb)
     (gain,) = [r for r in rows if r["kind"] == "reward_gain"]
-    assert gain["series"] == "zdrl/vdn" and gain["n"] == 3
+    assert gain["series"] == "zdrl/vdn" and gain["n"] == 3 and gain["seeds"] == "0;1;2"
+    (ratio,) = [r for r in rows if r["kind"] == "ratio"]
+    assert ratio["n"] == 4
     assert gain["error_m"] == pytest.approx(100 * 300 / 1400)
     assert gain["ci_low"] < gain["error_m"] < gain["ci_high"]
     (vdn_row,) = [line for line in table.paper_budget(tmp_path) if "gain over VDN" in line]
-    assert "21.4 %" in vdn_row and "n = 3 pairs, 8,192 scenarios" in vdn_row
+    assert "21.4 %" in vdn_row and "n = 3 pairs (seeds 0, 1, 2), 8,192 scenarios" in vdn_row
