@@ -2,7 +2,8 @@
 # ZD-RL and VDN at the paper's budget (preset=paper: 200,064 iterations, one new transition per
 # update, buffer 2,000), one-thread single-seed trainings, REPRO_JOBS of them at a time (default 2).
 # Resumable: every run lives in runs/paper_budget/NAME/seedK and continues from its own checkpoint
-# (auto_resume); a finished run (DONE beside its results.json) is skipped. To go on later or on
+# (auto_resume); a finished run (DONE beside its results.json, or its final policy in OUT's scaling
+# JSON, where a run whose folder is gone is known to have finished) is skipped. To go on later or on
 # another machine, `--park` copies every unfinished run's checkpoint, gzipped (the buffer's action
 # masks are constant: 7.7 MB -> 3.7 MB for ZD-RL), and ZD-RL's long_run.csv into
 # checkpoints/paper_budget/NAME/seedK/, which is committed, and drops those of finished runs; a run
@@ -63,9 +64,13 @@ unpark() {  # NAME/seedK: a run without a checkpoint of its own starts from its 
     if [ -f "$parked/long_run.csv" ]; then cp "$parked/long_run.csv" "$dir/"; fi
   fi
 }
+evaluated() {  # whether run $1's final policy is in the JSON $2 (then it finished: its folder may be gone)
+  python -c "import json, sys; sys.exit(sys.argv[2] not in json.load(open(sys.argv[1]))['policies'])" "$2" "$1" 2>/dev/null
+}
 run_one() {
   name=$1 seed=$2; shift 2
   dir="$ROOT/$name/seed$seed"
+  if evaluated "$dir" "$OUT/scaling_200064.json"; then echo "$name seed $seed: done and evaluated already"; return 0; fi
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; evaluate "$dir"; return 0; fi
   unpark "$name/seed$seed"
   if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
@@ -82,8 +87,7 @@ run_one() {
 evaluate() {  # a finished run's final policy on the scaling study's 8,192 scenarios, merged into its JSON
   json=${OUT_JSON:-$OUT/scaling_200064.json}
   [ -f "$1/DONE" ] || return 0
-  python -c "import json, sys; sys.exit('$1' not in json.load(open(sys.argv[1]))['policies'])" "$json" 2>/dev/null \
-    && return 0
+  evaluated "$1" "$json" && return 0
   (flock 9  # one writer at a time
    python benchmarks/large_eval.py "$1" --episodes 8192 --threads 1 --selection-episodes 0 --merge "$json" \
      > "$1/large_eval.log" 2>&1 && tail -n 1 "$1/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
@@ -92,7 +96,9 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
 others() {
   for name in qmix idqn qtran mappo; do
     job="$ROOT/$name"
-    if [ -f "$job/seed4/DONE" ]; then
+    all_in=true
+    for seed in 0 1 2 3 4; do evaluated "$job/seed$seed" "$OUT/scaling_32000.json" || all_in=false; done
+    if [ -f "$job/seed4/DONE" ] || $all_in; then
       echo "$name: done already"
     else
       for seed in 0 1 2 3 4; do unpark "$name/seed$seed"; done
@@ -111,6 +117,6 @@ others() {
   done
 }
 if [ "${1:-}" = --others ]; then others; exit 0; fi
-export -f unpark run_one evaluate
+export -f evaluated unpark run_one evaluate
 export ROOT PARKED OUT
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _
