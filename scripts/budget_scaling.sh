@@ -5,7 +5,7 @@
 # time; the 200,064-iteration point is scripts/reproduce_paper_budget.sh's. Then every final
 # policy, random, pursuit, the planner and the best fixed move are evaluated on 8,192 fresh
 # scenarios (benchmarks/large_eval.py) into docs/figures/paper_budget/scaling_ITERATIONS.json.
-# Resumable: a finished run (DONE) is skipped, and so is an evaluation that holds every finished run;
+# Resumable: a finished run (DONE, or its final policy in the JSON) is skipped, and so is an evaluation that holds every finished run;
 # after each seed's pair its runs are evaluated and merged into the JSON (large_eval.py --merge), so a
 # study can go on later, on another machine, with the seeds still missing (REPRO_SEEDS).
 #
@@ -24,12 +24,15 @@ train_one() {
   iterations=$1 algo=$2 seed=$3
   dir="$ROOT/it$iterations/${algo}_s$seed"
   [ -f "$dir/DONE" ] && return 0
+  # evaluated already (a folder gone with its machine): finished
+  python -c "import json, sys; sys.exit(sys.argv[2] not in json.load(open(sys.argv[1]))['policies'])" \
+      "$OUT/scaling_$iterations.json" "$dir/" 2>/dev/null && return 0
   frames=$(( 16 * (31 + iterations / 16) ))
   python train.py "algo=$algo" env=s_curve recipe=paper preset=paper train.total_frames="$frames" seed="$seed" \
       train.threads=1 train.progress=false hydra.run.dir="$dir" > "$dir.log" 2>&1 && touch "$dir/DONE"
 }
 export -f train_one
-export ROOT
+export ROOT OUT
 for iterations in $BUDGETS; do
   mkdir -p "$ROOT/it$iterations"
   json="$OUT/scaling_$iterations.json"
