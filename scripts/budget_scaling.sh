@@ -6,8 +6,9 @@
 # policy, random, pursuit, the planner and the best fixed move are evaluated on 8,192 fresh
 # scenarios (benchmarks/large_eval.py) into docs/figures/paper_budget/scaling_ITERATIONS.json.
 # Resumable: a finished run (DONE, or its final policy in the JSON) is skipped, and so is an
-# evaluation that holds every finished run; after each seed's pair its runs are evaluated and merged into the JSON (large_eval.py --merge), so a
-# study can go on later, on another machine, with the seeds still missing (REPRO_SEEDS).
+# evaluation that holds every finished run; after each seed's pair its runs are evaluated and
+# merged into the JSON (large_eval.py --merge), so a study can go on later, on another machine,
+# with the seeds still missing (REPRO_SEEDS).
 #
 #   bash scripts/budget_scaling.sh                      # 320 3200 32000
 #   REPRO_BUDGETS="320 3200" bash scripts/budget_scaling.sh
