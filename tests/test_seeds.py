@@ -38,8 +38,12 @@ def test_scenario_copies_replay_the_single_env_draw_for_draw():
     # three policies, one rollout: each copy is its policy's rollout on the single env, draw for draw
     out = evaluate_copies([PursuitPolicy(three)] * 3, three, 9)
     for copy_metrics, rollout in out:
-        for key in ("target_position", "estimate", "error_m", "crlb_m", "bs_snr_db", "reward"):
+        for key in ("target_position", "estimate", "error_m", "crlb_m", "reward"):
             assert torch.equal(rollout.get(("next", key)), single.get(("next", key)))
+        # the SNR's dB diagnostic goes through a vectorised log10 whose last bits depend on the batch
+        # length on some CPUs (a few ulp seen on one AMD EPYC); it feeds nothing above
+        torch.testing.assert_close(rollout.get(("next", "bs_snr_db")), single.get(("next", "bs_snr_db")),
+                                   rtol=1e-6, atol=0.0)
         assert copy_metrics == metrics
     with pytest.raises(ValueError, match="scenario_copies"):
         make_env(cfg, num_envs=10, seed=5, scenario_copies=3)
