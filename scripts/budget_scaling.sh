@@ -21,18 +21,17 @@ BUDGETS=${REPRO_BUDGETS:-320 3200 32000}
 SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
 LOCK=${REPRO_LOCK:-runs/paper_budget/.evaluate.lock}  # reproduce_paper_budget.sh's
 mkdir -p "$ROOT" "$OUT" "$(dirname "$LOCK")"
+. scripts/scaling_json.sh  # evaluated
 train_one() {
   iterations=$1 algo=$2 seed=$3
   dir="$ROOT/it$iterations/${algo}_s$seed"
   [ -f "$dir/DONE" ] && return 0
-  # evaluated already (a folder gone with its machine): finished
-  python -c "import json, sys; sys.exit(sys.argv[2] not in json.load(open(sys.argv[1]))['policies'])" \
-      "$OUT/scaling_$iterations.json" "$dir/" 2>/dev/null && return 0
+  evaluated "$OUT/scaling_$iterations.json" "$dir/" && return 0
   frames=$(( 16 * (31 + iterations / 16) ))
   python train.py "algo=$algo" env=s_curve recipe=paper preset=paper train.total_frames="$frames" seed="$seed" \
       train.threads=1 train.progress=false hydra.run.dir="$dir" > "$dir.log" 2>&1 && touch "$dir/DONE"
 }
-export -f train_one
+export -f evaluated train_one
 export ROOT OUT
 for iterations in $BUDGETS; do
   mkdir -p "$ROOT/it$iterations"
@@ -41,7 +40,7 @@ for iterations in $BUDGETS; do
     for algo in zdrl vdn; do echo "$iterations $algo $seed"; done | xargs -P "$JOBS" -L 1 bash -c 'train_one "$@"' _
     runs=$(ls -d "$ROOT/it$iterations"/*_s*/DONE 2>/dev/null | xargs -r -n 1 dirname | sed 's|$|/|' || true)
     [ -n "$runs" ] || continue
-    if [ -f "$json" ] && python -c "import json, sys; held = json.load(open(sys.argv[1]))['policies']; sys.exit(any(r not in held for r in sys.argv[2:]))" "$json" $runs; then
+    if evaluated "$json" $runs; then
       continue  # evaluated already, with every finished run
     fi
     merge=(); [ -f "$json" ] && merge=(--merge "$json")

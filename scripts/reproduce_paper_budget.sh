@@ -37,6 +37,7 @@ SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
 PARKED=${REPRO_PARKED:-checkpoints/paper_budget}
 OUT=${REPRO_OUT:-docs/figures/paper_budget}
 mkdir -p "$ROOT"
+. scripts/scaling_json.sh  # evaluated
 if [ "${1:-}" = --park ]; then
   for dir in "$ROOT"/*/seed*/; do
     dir=${dir%/}; rel=${dir#"$ROOT"/}
@@ -64,13 +65,10 @@ unpark() {  # NAME/seedK: a run without a checkpoint of its own starts from its 
     if [ -f "$parked/long_run.csv" ]; then cp "$parked/long_run.csv" "$dir/"; fi
   fi
 }
-evaluated() {  # whether run $1's final policy is in the JSON $2 (then it finished: its folder may be gone)
-  python -c "import json, sys; sys.exit(sys.argv[2] not in json.load(open(sys.argv[1]))['policies'])" "$2" "$1" 2>/dev/null
-}
 run_one() {
   name=$1 seed=$2; shift 2
   dir="$ROOT/$name/seed$seed"
-  if evaluated "$dir" "$OUT/scaling_200064.json"; then echo "$name seed $seed: done and evaluated already"; return 0; fi
+  if evaluated "$OUT/scaling_200064.json" "$dir"; then echo "$name seed $seed: done and evaluated already"; return 0; fi
   if [ -f "$dir/DONE" ]; then echo "$name seed $seed: done already"; evaluate "$dir"; return 0; fi
   unpark "$name/seed$seed"
   if [ "$#" -gt 0 ]; then  # ZD-RL with the fraction grid $1
@@ -87,7 +85,7 @@ run_one() {
 evaluate() {  # a finished run's final policy on the scaling study's 8,192 scenarios, merged into its JSON
   json=${OUT_JSON:-$OUT/scaling_200064.json}
   [ -f "$1/DONE" ] || return 0
-  evaluated "$1" "$json" && return 0
+  evaluated "$json" "$1" && return 0
   (flock 9  # one writer at a time
    python benchmarks/large_eval.py "$1" --episodes 8192 --threads 1 --selection-episodes 0 --merge "$json" \
      > "$1/large_eval.log" 2>&1 && tail -n 1 "$1/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
@@ -96,9 +94,7 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
 others() {
   for name in qmix idqn qtran mappo; do
     job="$ROOT/$name"
-    all_in=true
-    for seed in 0 1 2 3 4; do evaluated "$job/seed$seed" "$OUT/scaling_32000.json" || all_in=false; done
-    if [ -f "$job/seed4/DONE" ] || $all_in; then
+    if [ -f "$job/seed4/DONE" ] || evaluated "$OUT/scaling_32000.json" "$job"/seed{0..4}; then
       echo "$name: done already"
     else
       for seed in 0 1 2 3 4; do unpark "$name/seed$seed"; done

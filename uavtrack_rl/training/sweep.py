@@ -157,11 +157,8 @@ def evaluate_scenario(policy_for: Callable[[UAVTrackingEnv], Policy], cfg: RootC
     record: dict[str, Any] = {"eval": metrics, "reference": {}}
     for name in REFERENCE_NAMES if references is None else references:
         def run(name: str = name) -> dict[str, float]:
-            policy = build_algorithm(env, method_config(name), t.total_frames).policy
-            with torch.random.fork_rng():  # the same random actions as the trainer's reference runs
-                torch.manual_seed(t.eval_seed)
-                return evaluate(policy, env, t.eval_seed)[0]
-        record["reference"][name] = shared_reference(cfg, name, run)  # once per multirun
+            return evaluate(build_algorithm(env, method_config(name), t.total_frames).policy, env, t.eval_seed)[0]
+        record["reference"][name] = shared_reference(cfg, name, run)  # seeded as the trainer's; once per multirun
     if episode_index is not None:
         record["episode"] = episode_record(rollout, cfg.env.obs.position_scale, episode_index)
     return record

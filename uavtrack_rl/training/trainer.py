@@ -159,10 +159,8 @@ class Trainer:
         planner is the evaluation env's own suggestion where it carries the same one."""
         for name, make in (("random", RandomPolicy), ("pursuit", PursuitPolicy), ("planner", estimate_planner)):
             def run(make=make) -> dict[str, float]:
-                with torch.random.fork_rng():  # the same random actions in every run, whatever the method
-                    torch.manual_seed(self.cfg.train.eval_seed)
-                    return self.evaluate(make(self.eval_env), tag=None, figure=False)
-            self.reference[name] = shared_reference(self.cfg, name, run)  # once per multirun
+                return self.evaluate(make(self.eval_env), tag=None, figure=False)
+            self.reference[name] = shared_reference(self.cfg, name, run)  # seeded; once per multirun
             self._log(f"reference/{name}", self.reference[name])
 
     # ------------------------------------------------------------- training
