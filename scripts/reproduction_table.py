@@ -21,12 +21,14 @@ claims of Figs. 4 and 9.
 Run: ``python scripts/reproduction_table.py [docs/figures]`` prints the tables;
 ``python scripts/reproduction_table.py --write REPRODUCTION.md`` rewrites the blocks between
 ``<!-- generated: NAME -->`` and ``<!-- end generated -->`` in that file (``main``, ``standing``,
-``qualitative``, and from ``docs/figures/paper_budget/`` ``paper_budget`` and ``scaling``).
+``qualitative``, and from ``docs/figures/paper_budget/`` ``paper_budget``, ``scaling`` and
+``fig09_runaway``).
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 import sys
@@ -336,8 +338,45 @@ def scaling(folder: Path) -> list[str]:
     return out
 
 
+RUNAWAY = 1e4  # an atom beyond it has left the returns' scale (they are about -400 to -2,500)
+
+
+def fig09_runaway(folder: Path) -> list[str]:
+    """Fig. 9 in the 7,680-frame batch regime (``scripts/fig09_runaway.sh``): per N and fraction grid
+    the final policy's mean error on the 8,192 scenarios (bootstrap interval over scenarios), its
+    ratio to pursuit (paired), the last loss, the largest atom over the run and the first logged
+    iteration with an atom beyond ``RUNAWAY``."""
+    pb = folder / "paper_budget"
+    path = pb / "fig09_runaway.json"
+    policies = json.loads(path.read_text())["policies"] if path.exists() else {}
+    out = ["| N | grid | mean error (m) [95 %] | median, CRLB (m) | / pursuit [95 %] | last loss "
+           "| largest atom | atoms beyond 1e4 from |", "|---|---|---|---|---|---|---|---|"]
+    for grid in ("paper", "midpoint"):
+        for n in (2, 4, 6, 8, 10):
+            p = next((v for k, v in policies.items() if k.endswith(f"/n{n}_{grid}/seed1")), None)
+            lines = rows_of(pb, f"fig09_n{n}_{grid}_long_run")
+            if p is None and not lines:
+                continue
+            cells = ["-", "-", "-"] if p is None else [
+                f"{p['error_m']:.2f} {interval(*p['ci'], 2)}", f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f}",
+                f"{p['over_pursuit']:.3f} {interval(*p['over_pursuit_ci'], 3)}"]
+            top = max((max(abs(float(r[k])) for k in ("atom1_min", "atom1_max", "top_atom_min", "top_atom_max"))
+                       for r in lines), default=math.nan)
+            away = next((int(r["iterations"]) for r in lines
+                         if max(abs(float(r["top_atom_max"])), abs(float(r["atom1_max"]))) > RUNAWAY), None)
+            last = f"{float(lines[-1]['loss']):,.0f} ({int(lines[-1]['iterations']):,} it)" if lines else "-"
+            out.append(f"| {n} | {grid} | {' | '.join(cells)} | {last} | {top:,.0f} | "
+                       f"{'-' if away is None else f'{away:,}'} |")
+    for name in ("random", "pursuit", "planner"):
+        if name in policies:
+            p = policies[name]
+            out.append(f"| (reference) | {name} | {p['error_m']:.2f} {interval(*p['ci'], 2)} | "
+                       f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f} | {p['over_pursuit']:.3f} | - | - | - |")
+    return out
+
+
 BLOCKS = {"main": table, "standing": standing, "qualitative": qualitative, "paper_budget": paper_budget,
-          "scaling": scaling}
+          "scaling": scaling, "fig09_runaway": fig09_runaway}
 
 
 def write(report: Path, folder: Path) -> None:
