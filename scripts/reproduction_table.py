@@ -339,18 +339,21 @@ def scaling(folder: Path) -> list[str]:
 
 
 RUNAWAY = 1e4  # an atom beyond it has left the returns' scale (they are about -400 to -2,500)
+FROZEN = 4  # lines (5,000 steps apart) of one evaluation error to the digit: a greedy policy that no longer changes
 
 
 def fig09_runaway(folder: Path) -> list[str]:
     """Fig. 9 in the 7,680-frame batch regime (``scripts/fig09_runaway.sh``): per N and fraction grid
     the final policy's mean error on the 8,192 scenarios (bootstrap interval over scenarios), its
-    ratio to pursuit (paired), the last loss, the largest atom over the run and the first logged
-    iteration with an atom beyond ``RUNAWAY``."""
+    ratio to pursuit (paired), the last loss, the largest atom over the run, the first logged
+    iteration with an atom beyond ``RUNAWAY``, and where the greedy policy froze: the first line of
+    the run's last stretch of identical evaluation errors, where that stretch is at least
+    ``FROZEN`` lines long."""
     pb = folder / "paper_budget"
     path = pb / "fig09_runaway.json"
     policies = json.loads(path.read_text())["policies"] if path.exists() else {}
     out = ["| N | grid | mean error (m) [95 %] | median, CRLB (m) | / pursuit [95 %] | last loss "
-           "| largest atom | atoms beyond 1e4 from |", "|---|---|---|---|---|---|---|---|"]
+           "| largest atom | atoms beyond 1e4 from | evaluations frozen from |", "|---|---|---|---|---|---|---|---|---|"]
     for grid in ("paper", "midpoint"):
         for n in (2, 4, 6, 8, 10):
             p = next((v for k, v in policies.items() if k.endswith(f"/n{n}_{grid}/seed1")), None)
@@ -365,13 +368,17 @@ def fig09_runaway(folder: Path) -> list[str]:
             away = next((int(r["iterations"]) for r in lines
                          if max(abs(float(r["top_atom_max"])), abs(float(r["atom1_max"]))) > RUNAWAY), None)
             last = f"{float(lines[-1]['loss']):,.0f} ({int(lines[-1]['iterations']):,} it)" if lines else "-"
+            stretch = 0
+            while stretch < len(lines) and lines[-1 - stretch]["eval_error_m"] == lines[-1]["eval_error_m"]:
+                stretch += 1
+            frozen = f"{int(lines[-stretch]['iterations']):,}" if stretch >= FROZEN else "-"
             out.append(f"| {n} | {grid} | {' | '.join(cells)} | {last} | {top:,.0f} | "
-                       f"{'-' if away is None else f'{away:,}'} |")
+                       f"{'-' if away is None else f'{away:,}'} | {frozen} |")
     for name in ("random", "pursuit", "planner"):
         if name in policies:
             p = policies[name]
             out.append(f"| (reference) | {name} | {p['error_m']:.2f} {interval(*p['ci'], 2)} | "
-                       f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f} | {p['over_pursuit']:.3f} | - | - | - |")
+                       f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f} | {p['over_pursuit']:.3f} | - | - | - | - |")
     return out
 
 
