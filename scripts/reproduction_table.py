@@ -363,10 +363,10 @@ def fig09_runaway(folder: Path) -> list[str]:
             cells = ["-", "-", "-"] if p is None else [
                 f"{p['error_m']:.2f} {interval(*p['ci'], 2)}", f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f}",
                 f"{p['over_pursuit']:.3f} {interval(*p['over_pursuit_ci'], 3)}"]
-            top = max((max(abs(float(r[k])) for k in ("atom1_min", "atom1_max", "top_atom_min", "top_atom_max"))
-                       for r in lines), default=math.nan)
-            away = next((int(r["iterations"]) for r in lines
-                         if max(abs(float(r["top_atom_max"])), abs(float(r["atom1_max"]))) > RUNAWAY), None)
+            size = [max(abs(float(r[k])) for k in ("atom1_min", "atom1_max", "top_atom_min", "top_atom_max"))
+                    for r in lines]  # the largest atom on each line
+            top = max(size, default=math.nan)
+            away = next((int(r["iterations"]) for r, z in zip(lines, size) if z > RUNAWAY), None)
             last = f"{float(lines[-1]['loss']):,.0f} ({int(lines[-1]['iterations']):,} it)" if lines else "-"
             stretch = 0
             while stretch < len(lines) and lines[-1 - stretch]["eval_error_m"] == lines[-1]["eval_error_m"]:
