@@ -23,7 +23,7 @@ NS=${REPRO_NS:-2 4 6 8 10}
 GRIDS=${REPRO_GRIDS:-paper midpoint}
 SEED=1
 mkdir -p "$ROOT"
-. scripts/scaling_json.sh  # evaluated
+. scripts/scaling_json.sh  # evaluated, merge_eval
 for grid in $GRIDS; do
   for n in $NS; do
     name=n${n}_$grid dir=$ROOT/n${n}_$grid/seed$SEED
@@ -40,12 +40,7 @@ for grid in $GRIDS; do
         touch "$dir/DONE"
       fi
       cp "$dir/long_run.csv" "$OUT/fig09_${name}_long_run.csv"
-      (flock 9  # one writer of the JSON at a time
-       python benchmarks/large_eval.py "$dir" --episodes 8192 --threads 1 --selection-episodes 0 \
-         --merge "$OUT/fig09_runaway.json" > "$dir/large_eval.log" 2>&1 \
-         && tail -n 1 "$dir/large_eval.log" > "$OUT/fig09_runaway.json.tmp" \
-         && mv "$OUT/fig09_runaway.json.tmp" "$OUT/fig09_runaway.json"
-      ) 9> "$ROOT/.evaluate.lock"
+      merge_eval "$OUT/fig09_runaway.json" "$dir" "$ROOT/.evaluate.lock"
     fi
     echo "$name: $(tail -n 1 "$dir.log")"
     exec 8>&-

@@ -37,7 +37,7 @@ SEEDS=${REPRO_SEEDS:-0 1 2 3 4}
 PARKED=${REPRO_PARKED:-checkpoints/paper_budget}
 OUT=${REPRO_OUT:-docs/figures/paper_budget}
 mkdir -p "$ROOT"
-. scripts/scaling_json.sh  # evaluated
+. scripts/scaling_json.sh  # evaluated, merge_eval
 if [ "${1:-}" = --park ]; then
   for dir in "$ROOT"/*/seed*/; do
     dir=${dir%/}; rel=${dir#"$ROOT"/}
@@ -86,10 +86,7 @@ evaluate() {  # a finished run's final policy on the scaling study's 8,192 scena
   json=${OUT_JSON:-$OUT/scaling_200064.json}
   [ -f "$1/DONE" ] || return 0
   evaluated "$json" "$1" && return 0
-  (flock 9  # one writer at a time
-   python benchmarks/large_eval.py "$1" --episodes 8192 --threads 1 --selection-episodes 0 --merge "$json" \
-     > "$1/large_eval.log" 2>&1 && tail -n 1 "$1/large_eval.log" > "$json.tmp" && mv "$json.tmp" "$json"
-  ) 9> "$ROOT/.evaluate.lock"
+  merge_eval "$json" "$1" "$ROOT/.evaluate.lock"
 }
 others() {
   for name in qmix idqn qtran mappo; do
@@ -113,6 +110,6 @@ others() {
   done
 }
 if [ "${1:-}" = --others ]; then others; exit 0; fi
-export -f evaluated unpark run_one evaluate
+export -f evaluated merge_eval unpark run_one evaluate
 export ROOT PARKED OUT
 queue | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _
