@@ -354,26 +354,24 @@ def fig09_runaway(folder: Path) -> list[str]:
     policies = json.loads(path.read_text())["policies"] if path.exists() else {}
     out = ["| N | grid | mean error (m) [95 %] | median, CRLB (m) | / pursuit [95 %] | last loss "
            "| largest atom | atoms beyond 1e4 from | evaluations frozen from |", "|---|---|---|---|---|---|---|---|---|"]
-    for grid in ("paper", "midpoint"):
-        for n in (2, 4, 6, 8, 10):
-            p = next((v for k, v in policies.items() if k.endswith(f"/n{n}_{grid}/seed1")), None)
-            lines = rows_of(pb, f"fig09_n{n}_{grid}_long_run")
-            if p is None and not lines:
-                continue
-            cells = ["-", "-", "-"] if p is None else [
-                f"{p['error_m']:.2f} {interval(*p['ci'], 2)}", f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f}",
-                f"{p['over_pursuit']:.3f} {interval(*p['over_pursuit_ci'], 3)}"]
-            size = [max(abs(float(r[k])) for k in ("atom1_min", "atom1_max", "top_atom_min", "top_atom_max"))
-                    for r in lines]  # the largest atom on each line
-            top = max(size, default=math.nan)
-            away = next((int(r["iterations"]) for r, z in zip(lines, size) if z > RUNAWAY), None)
-            last = f"{float(lines[-1]['loss']):,.0f} ({int(lines[-1]['iterations']):,} it)" if lines else "-"
-            stretch = 0
-            while stretch < len(lines) and lines[-1 - stretch]["eval_error_m"] == lines[-1]["eval_error_m"]:
-                stretch += 1
-            frozen = f"{int(lines[-stretch]['iterations']):,}" if stretch >= FROZEN else "-"
-            out.append(f"| {n} | {grid} | {' | '.join(cells)} | {last} | {top:,.0f} | "
-                       f"{'-' if away is None else f'{away:,}'} | {frozen} |")
+    runs = (re.fullmatch(r"fig09_n(\d+)_(\w+)_long_run", f.stem).groups() for f in pb.glob("fig09_n*_long_run.csv"))
+    for n, grid in sorted(runs, key=lambda r: (r[1] != "paper", int(r[0]))):  # a run's CSV lands before its eval
+        p = next((v for k, v in policies.items() if k.endswith(f"/n{n}_{grid}/seed1")), None)
+        lines = rows_of(pb, f"fig09_n{n}_{grid}_long_run")
+        cells = ["-", "-", "-"] if p is None else [
+            f"{p['error_m']:.2f} {interval(*p['ci'], 2)}", f"{p['error_median_m']:.2f}, {p['crlb_m']:.2f}",
+            f"{p['over_pursuit']:.3f} {interval(*p['over_pursuit_ci'], 3)}"]
+        size = [max(abs(float(r[k])) for k in ("atom1_min", "atom1_max", "top_atom_min", "top_atom_max"))
+                for r in lines]  # the largest atom on each line
+        top = max(size, default=math.nan)
+        away = next((int(r["iterations"]) for r, z in zip(lines, size) if z > RUNAWAY), None)
+        last = f"{float(lines[-1]['loss']):,.0f} ({int(lines[-1]['iterations']):,} it)" if lines else "-"
+        stretch = 0
+        while stretch < len(lines) and lines[-1 - stretch]["eval_error_m"] == lines[-1]["eval_error_m"]:
+            stretch += 1
+        frozen = f"{int(lines[-stretch]['iterations']):,}" if stretch >= FROZEN else "-"
+        out.append(f"| {n} | {grid} | {' | '.join(cells)} | {last} | {top:,.0f} | "
+                   f"{'-' if away is None else f'{away:,}'} | {frozen} |")
     for name in ("random", "pursuit", "planner"):
         if name in policies:
             p = policies[name]

@@ -46,7 +46,7 @@ def reference_key(cfg: Any, name: str) -> str:
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
-def seeded(cfg: Any, compute: Callable[[], dict[str, float]]) -> dict[str, float]:
+def _seeded(cfg: Any, compute: Callable[[], dict[str, float]]) -> dict[str, float]:
     """``compute()`` with torch's generator seeded by ``train.eval_seed`` and restored after: the
     same random actions in every run, whatever the method, which is what makes a stored one valid."""
     with torch.random.fork_rng():
@@ -56,16 +56,16 @@ def seeded(cfg: Any, compute: Callable[[], dict[str, float]]) -> dict[str, float
 
 def shared_reference(cfg: Any, name: str, compute: Callable[[], dict[str, float]],
                      directory: Path | None = None) -> dict[str, float]:
-    """``compute()``'s metrics (:func:`seeded`), or the ones an earlier run of the same multirun
+    """``compute()``'s metrics (:func:`_seeded`), or the ones an earlier run of the same multirun
     stored for the same key; ``directory`` defaults to :func:`multirun_directory` (None: always
     ``compute()``)."""
     directory = multirun_directory() if directory is None else directory
-    if directory is None:
-        return seeded(cfg, compute)
-    path = directory / f"{name}-{reference_key(cfg, name)}.json"
-    if path.exists():
+    path = None if directory is None else directory / f"{name}-{reference_key(cfg, name)}.json"
+    if path is not None and path.exists():
         return json.loads(path.read_text())
-    metrics = seeded(cfg, compute)
+    metrics = _seeded(cfg, compute)
+    if path is None:
+        return metrics
     directory.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp")  # two jobs may store the same key at once: same content
     tmp.write_text(json.dumps(metrics))
@@ -73,4 +73,4 @@ def shared_reference(cfg: Any, name: str, compute: Callable[[], dict[str, float]
     return metrics
 
 
-__all__ = ["REFERENCE_NAMES", "multirun_directory", "reference_key", "seeded", "shared_reference"]
+__all__ = ["REFERENCE_NAMES", "multirun_directory", "reference_key", "shared_reference"]
